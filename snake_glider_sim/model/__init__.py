@@ -1,0 +1,36 @@
+"""The n-chain glider model of Jafari, Tahmasian, Ross and Socha (2017), as a library.
+
+Pure Python/NumPy/SciPy: no ROS import anywhere in this package. Frames and sign conventions
+are documented once, in :mod:`snake_glider_sim.model.chain`.
+
+Main entry points
+-----------------
+ChainModel(n_links, params=None, aerodynamics=True)
+    The plant: ``make_state``, ``unpack``, ``derivatives(t, x, tau)``,
+    ``derivatives_prescribed``, ``link_points``, ``telemetry``, ``fixed_point``.
+lqr_controller(model, fixed_point, Q=None, R=None), torque_undulation_controller(...)
+    Equations (5) and (6).
+TravellingWaveGait(n_links, frequency_hz, ...)
+    Equation (7).
+simulate(model, x0, t_final, controller=None, gait=None)
+    Dormand-Prince with the paper's divergence event.
+"""
+from .airfoil import CoefficientTable
+from .chain import ChainModel, StateFields, Telemetry, velocity_aligned_angles
+from .errors import ModelInputError
+from .fixed_point import (DEFAULT_FAMILY_MEMBER, FixedPoint, family_member, find_fixed_points,
+                          glide_angle_of_attack, select_fixed_point)
+from .gait import TravellingWaveGait
+from .lqr import (LQRController, control_effort, default_weights, linearize, lqr_controller,
+                  torque_undulation_controller, undulation_alpha)
+from .parameters import Parameters
+from .simulate import (DIVERGENCE_ANGLE_DEG, Trajectory, initial_state, simulate)
+
+__all__ = [
+    "ChainModel", "CoefficientTable", "DEFAULT_FAMILY_MEMBER", "DIVERGENCE_ANGLE_DEG",
+    "FixedPoint", "LQRController", "ModelInputError", "Parameters", "StateFields", "Telemetry",
+    "Trajectory", "TravellingWaveGait", "control_effort", "default_weights", "family_member",
+    "find_fixed_points", "glide_angle_of_attack", "initial_state", "linearize",
+    "lqr_controller", "select_fixed_point", "simulate", "torque_undulation_controller",
+    "undulation_alpha", "velocity_aligned_angles",
+]

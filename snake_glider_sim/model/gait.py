@@ -1,0 +1,53 @@
+"""Prescribed shapes (kinematic undulation, section 2.4).
+
+A gait is any callable ``gait(t) -> (theta, theta_dot, theta_ddot)`` giving the shape angles
+theta_2..theta_n (relative to link 1, rad) and their first two time derivatives.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ModelInputError
+
+
+class TravellingWaveGait:
+    """The paper's travelling wave, equation (7), one wavelength over the body:
+
+        theta_j(t) = A cos(2 pi j / n - Omega_u t),  j = 2..n,  A = pi/2,  Omega_u = 2 pi f.
+
+    Equation (7) gives theta_j relative to link 1, so link 1 itself is the reference and does
+    not take part in the wave (``link1_in_wave=False``, the literal reading). With
+    ``link1_in_wave=True`` every link j = 1..n follows the wave ``w_j`` in a frame that is not
+    fixed to link 1, and the shape angles are ``theta_j = w_j - w_1`` (link 1 undulates too).
+
+    Parameters
+    ----------
+    n_links : int
+    frequency_hz : float
+        Undulation frequency f (Omega_u = 2 pi f), Hz.
+    amplitude_rad : float
+        A, rad (pi/2 in the paper).
+    link1_in_wave : bool
+    """
+
+    def __init__(self, n_links, frequency_hz=1.6, amplitude_rad=np.pi / 2,
+                 link1_in_wave=False):
+        if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)) \
+                or n_links < 2:
+            raise ModelInputError(f"n_links must be an integer >= 2, got {n_links!r}")
+        for name, value in (("frequency_hz", frequency_hz), ("amplitude_rad", amplitude_rad)):
+            if not np.isfinite(value) or value < 0:
+                raise ModelInputError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.n_links = int(n_links)
+        self.frequency_hz = float(frequency_hz)
+        self.amplitude_rad = float(amplitude_rad)
+        self.link1_in_wave = bool(link1_in_wave)
+        self._phase = 2.0 * np.pi * np.arange(1, self.n_links + 1) / self.n_links
+
+    def __call__(self, t):
+        A, w = self.amplitude_rad, 2.0 * np.pi * self.frequency_hz
+        arg = self._phase - w * t
+        pos, vel, acc = A * np.cos(arg), A * w * np.sin(arg), -A * w * w * np.cos(arg)
+        if self.link1_in_wave:
+            return pos[1:] - pos[0], vel[1:] - vel[0], acc[1:] - acc[0]
+        return pos[1:], vel[1:], acc[1:]  # eq. (9): theta_ddot = -Omega_u^2 theta

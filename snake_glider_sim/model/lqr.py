@@ -1,0 +1,211 @@
+"""Linearisation about a fixed point, LQR (equation 5) and torque undulation (equation 6).
+
+The reduced state of the linearisation drops the head position and chi (they appear in no
+equation of motion, section 2.3): ``x_r = (phi, psi, v, omega, theta, dtheta/dt)``, of size
+``8 + 2 (n - 1)``. A and B come from a fourth-order central-difference stencil of the full
+right-hand side (the tests compare them with plain central differences and with the
+nonlinear response).
+
+Default weights (the paper gives none): Bryson's rule, ``Q = diag(1 / x_max^2)``,
+``R = diag(1 / tau_max^2)``, with the expected deviations in :data:`BRYSON_MAX_DEVIATION`
+and ``tau_max`` :data:`BRYSON_MAX_TORQUE`. ``Q = R = I`` puts closed-loop poles near
+-1e4 1/s (MODEL_NOTES.md); these keep the fastest pole of the n = 3 and n = 4 loops within a
+few hundred 1/s, so an explicit Dormand-Prince integrator handles the closed loop.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ModelInputError
+
+#: Bryson's rule: expected deviation of each reduced-state group (rad, m/s, rad/s).
+BRYSON_MAX_DEVIATION = {
+    "euler": np.radians(30.0),      # phi, psi
+    "velocity": 1.0,                # head velocity components, m/s
+    "omega": 2.0,                   # body rates, rad/s
+    "theta": np.radians(30.0),      # shape angles
+    "theta_dot": 5.0,               # shape rates, rad/s
+}
+#: Bryson's rule: acceptable joint torque, N m.
+BRYSON_MAX_TORQUE = 0.0005
+#: Default frequency of torque undulation, Hz (section 2.5: 1.4 Hz unless stated).
+DEFAULT_UNDULATION_FREQUENCY_HZ = 1.4
+#: Control effort (RMS joint-torque amplitude, equation A.3) of a normalised torque-undulation
+#: amplitude of 1, N m. The paper does not print its maximum amplitude; this one is chosen so
+#: that full amplitude is of the order of the LQR torques at phi_i = 30, psi_i = 40 deg.
+DEFAULT_MAX_UNDULATION_EFFORT = 0.0005
+
+
+def reduced_state_names(model):
+    """Names of the reduced state entries, in order."""
+    names = ["phi", "psi", "v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z"]
+    names += [f"theta_{j}" for j in range(2, model.n + 1)]
+    names += [f"theta_dot_{j}" for j in range(2, model.n + 1)]
+    return names
+
+
+def default_weights(model, max_deviation=None, max_torque=BRYSON_MAX_TORQUE):
+    """Bryson's-rule Q and R for the reduced state of ``model``."""
+    dev = dict(BRYSON_MAX_DEVIATION)
+    if max_deviation:
+        unknown = set(max_deviation) - set(dev)
+        if unknown:
+            raise ModelInputError(f"max_deviation: unknown groups {sorted(unknown)}; "
+                                  f"known: {sorted(dev)}")
+        dev.update(max_deviation)
+    nj = model.n_joints
+    xmax = np.concatenate([[dev["euler"]] * 2, [dev["velocity"]] * 3, [dev["omega"]] * 3,
+                           [dev["theta"]] * nj, [dev["theta_dot"]] * nj])
+    return np.diag(1.0 / xmax ** 2), np.eye(nj) / max_torque ** 2
+
+
+def linearize(model, fixed_point, rel_step=1e-6):
+    """A, B of the reduced state about ``fixed_point`` (fourth-order central differences).
+
+    Returns
+    -------
+    A : (nr, nr) ndarray, B : (nr, n-1) ndarray
+    """
+    x_e = np.asarray(fixed_point.state, dtype=float)
+    tau_e = np.asarray(fixed_point.torque, dtype=float)
+    idx = model.reduced_indices
+
+    def rhs_x(dxr):
+        x = x_e.copy()
+        x[idx] += dxr
+        return model._derivatives(x, tau_e)[idx]
+
+    def rhs_u(du):
+        return model._derivatives(x_e, tau_e + du)[idx]
+
+    def jac(fun, n_in, scale):
+        J = np.empty((idx.size, n_in))
+        for k in range(n_in):
+            h = rel_step * scale[k]
+            d = np.zeros(n_in)
+            d[k] = h
+            J[:, k] = (-fun(2 * d) + 8 * fun(d) - 8 * fun(-d) + fun(-2 * d)) / (12 * h)
+        return J
+
+    xscale = np.maximum(np.abs(x_e[idx]), 1.0)
+    uscale = np.full(model.n_joints, 1e-2)
+    return jac(rhs_x, idx.size, xscale), jac(rhs_u, model.n_joints, uscale)
+
+
+class LQRController:
+    """tau = tau_e - K (x_r - x_r,e) [+ alpha_u h sin(2 pi f t)]: equations (5) and (6).
+
+    Call as ``controller(t, x) -> tau``. Attributes: ``K``, ``A``, ``B``, ``Q``, ``R``,
+    ``closed_loop_poles``, ``fixed_point``; for torque undulation also ``h`` (sum of the
+    columns of K for phi and psi), ``amplitude`` (normalised, 0..1), ``alpha_u`` (N m per unit
+    of h), ``frequency_hz``.
+    """
+
+    def __init__(self, model, fixed_point, K, A, B, Q, R, amplitude=0.0,
+                 frequency_hz=DEFAULT_UNDULATION_FREQUENCY_HZ,
+                 max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
+        self.model = model
+        self.fixed_point = fixed_point
+        self.K, self.A, self.B, self.Q, self.R = K, A, B, Q, R
+        self.closed_loop_poles = np.linalg.eigvals(A - B @ K)
+        self.x_e = np.asarray(fixed_point.state, dtype=float)
+        self.xr_e = self.x_e[model.reduced_indices]
+        self.tau_e = np.asarray(fixed_point.torque, dtype=float)
+        self.h = K[:, 0] + K[:, 1]  # columns of phi and psi (section 2.5)
+        self.amplitude = float(amplitude)
+        self.frequency_hz = float(frequency_hz)
+        self.max_effort = float(max_effort)
+        self.alpha_u = undulation_alpha(self.h, self.amplitude, model.n, self.max_effort)
+
+    def feedback(self, x):
+        """LQR part tau_e - K (x_r - x_r,e) (equation 5)."""
+        xr = np.asarray(x, dtype=float)[self.model.reduced_indices]
+        return self.tau_e - self.K @ (xr - self.xr_e)
+
+    def periodic(self, t):
+        """The torque-undulation term alpha_u h sin(Omega_u t) (equation 6)."""
+        if self.alpha_u == 0.0:
+            return np.zeros_like(self.tau_e)
+        return self.alpha_u * self.h * np.sin(2.0 * np.pi * self.frequency_hz * t)
+
+    def __call__(self, t, x):
+        return self.feedback(x) + self.periodic(t)
+
+
+def control_effort(torque_amplitudes, n_links):
+    """RMS joint-torque amplitude of equation (A.3): sqrt(sum_j tau_j^2 / n), N m."""
+    tau = np.asarray(torque_amplitudes, dtype=float)
+    return float(np.sqrt(np.sum(tau ** 2) / n_links))
+
+
+def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
+    """alpha_u for a normalised amplitude (appendix): effort(alpha_u h) = amplitude * max_effort.
+
+    The normalisation makes a given ``amplitude`` cost the same control effort for any n, so
+    n = 3 and n = 4 can be compared (figure 4).
+    """
+    if not np.isfinite(amplitude) or amplitude < 0:
+        raise ModelInputError(f"undulation amplitude must be a finite number >= 0, "
+                              f"got {amplitude}")
+    if amplitude == 0.0:
+        return 0.0
+    effort_h = control_effort(h, n_links)
+    if effort_h == 0.0:
+        raise ModelInputError("torque undulation: h (sum of the phi and psi columns of K) is "
+                              "zero, so no amplitude can be normalised")
+    return amplitude * max_effort / effort_h
+
+
+def _design(model, fixed_point, Q, R):
+    import control
+
+    if model.n < 3:
+        raise ModelInputError(f"LQR needs n_links >= 3 (two joint torques to control roll "
+                              f"and pitch, section 2.3); got n_links={model.n}")
+    if fixed_point is None:
+        fixed_point = model.fixed_point()
+    A, B = linearize(model, fixed_point)
+    Qd, Rd = default_weights(model)
+    Q = Qd if Q is None else np.atleast_2d(np.asarray(Q, dtype=float))
+    R = Rd if R is None else np.atleast_2d(np.asarray(R, dtype=float))
+    nr, nj = A.shape[0], B.shape[1]
+    if Q.shape != (nr, nr):
+        raise ModelInputError(f"Q must be {nr} x {nr} for n_links={model.n} (reduced state "
+                              f"{reduced_state_names(model)}), got {Q.shape}")
+    if R.shape != (nj, nj):
+        raise ModelInputError(f"R must be {nj} x {nj} for n_links={model.n}, got {R.shape}")
+    if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(R))):
+        raise ModelInputError("Q and R must be finite")
+    K, _, _ = control.lqr(A, B, Q, R)
+    return fixed_point, np.asarray(K), A, B, Q, R
+
+
+def lqr_controller(model, fixed_point=None, Q=None, R=None):
+    """LQR stabilisation of a fixed point (equation 5). Returns an :class:`LQRController`.
+
+    Parameters
+    ----------
+    model : ChainModel with n_links >= 3.
+    fixed_point : FixedPoint, optional (default ``model.fixed_point()``).
+    Q, R : array_like, optional
+        Weights of the reduced state and the joint torques (default: :func:`default_weights`).
+    """
+    fp, K, A, B, Q, R = _design(model, fixed_point, Q, R)
+    return LQRController(model, fp, K, A, B, Q, R)
+
+
+def torque_undulation_controller(model, fixed_point=None, amplitude=0.5,
+                                 frequency_hz=DEFAULT_UNDULATION_FREQUENCY_HZ, Q=None, R=None,
+                                 max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
+    """LQR plus torque undulation (equation 6).
+
+    ``amplitude`` is normalised (appendix): 1 gives the control effort ``max_effort`` (N m,
+    RMS over joints, equation A.3) for any n. ``frequency_hz`` is Omega_u / 2 pi.
+    """
+    if not np.isfinite(frequency_hz) or frequency_hz < 0:
+        raise ModelInputError(f"frequency_hz must be a finite number >= 0, got {frequency_hz}")
+    if not np.isfinite(max_effort) or max_effort <= 0:
+        raise ModelInputError(f"max_effort must be a positive number (N m), got {max_effort}")
+    fp, K, A, B, Q, R = _design(model, fixed_point, Q, R)
+    return LQRController(model, fp, K, A, B, Q, R, amplitude=amplitude,
+                         frequency_hz=frequency_hz, max_effort=max_effort)

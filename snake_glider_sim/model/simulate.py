@@ -1,0 +1,137 @@
+"""Integration of the n-chain over time (section 2.5): Dormand-Prince with a divergence event.
+
+A trajectory is "diverged" when |phi| or |psi| of link 1 reaches 80 deg (section 3); the
+integration stops there. Tolerances: scipy's RK45 (Dormand-Prince 5(4)) with rtol = 1e-6,
+atol = 1e-8 by default (the LQR closed loop's fastest poles are a few hundred 1/s with the
+default weights, so an explicit method is efficient).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .errors import ModelInputError
+
+#: Stability criterion of the paper: diverged if |phi| or |psi| reaches this (deg).
+DIVERGENCE_ANGLE_DEG = 80.0
+#: Default horizon of the paper's simulations, s.
+DEFAULT_HORIZON_S = 15.0
+
+
+@dataclass
+class Trajectory:
+    """Result of :func:`simulate`.
+
+    Attributes
+    ----------
+    t : (k,) s.  x : (k, state_size) one row per time.  tau : (k, n-1) joint torques applied
+    (from the controller; zeros without one; for a gait, the torques that realise it).
+    diverged : bool.  divergence_time : float or None, s.  message : str.  nfev : int.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+    diverged: bool
+    divergence_time: float | None
+    message: str
+    nfev: int
+
+
+def initial_state(model, fixed_point, phi_i_deg=0.0, psi_i_deg=0.0, velocity_deviation=0.02):
+    """The paper's initial condition: the fixed point with phi = phi_i, psi = psi_i and the
+    velocity scaled by (1 + velocity_deviation) (figure 3: 30 deg, 40 deg and 2%)."""
+    x = np.array(fixed_point.state, dtype=float)
+    s = model.slices
+    x[s["euler"]][:2] = np.radians([phi_i_deg, psi_i_deg])
+    x[s["velocity"]] *= 1.0 + velocity_deviation
+    return model.check_state(x, "initial state")
+
+
+def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
+             method="RK45", rtol=1e-6, atol=1e-8, max_step=np.inf, output_dt=0.01,
+             divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True):
+    """Integrate the chain from ``x0`` for ``t_final`` seconds.
+
+    Parameters
+    ----------
+    model : ChainModel
+    x0 : array_like, the initial state.
+    controller : callable ``controller(t, x) -> tau`` (N m), optional. None: zero torque.
+    gait : callable ``gait(t) -> (theta, theta_dot, theta_ddot)``, optional: prescribed shape
+        (equations 8 to 10). Exclusive with ``controller``.
+    method, rtol, atol, max_step : passed to ``scipy.integrate.solve_ivp``.
+    output_dt : float, s. Spacing of the returned samples (plus the final time).
+    divergence_deg : float. Event threshold on |phi| and |psi|.
+    """
+    if controller is not None and gait is not None:
+        raise ModelInputError("simulate: give either a controller (torque mode) or a gait "
+                              "(prescribed shape), not both")
+    if not np.isfinite(t_final) or t_final <= 0:
+        raise ModelInputError(f"t_final must be a positive number of seconds, got {t_final}")
+    if not np.isfinite(output_dt) or output_dt <= 0:
+        raise ModelInputError(f"output_dt must be positive, got {output_dt}")
+    x0 = model.check_state(x0, "initial state").copy()
+    s = model.slices
+    if gait is not None:
+        th, thd, _ = gait(0.0)
+        x0[s["theta"]], x0[s["theta_dot"]] = th, thd
+
+        def rhs(t, x):
+            th, thd, thdd = gait(t)
+            x = x.copy()
+            x[s["theta"]], x[s["theta_dot"]] = th, thd
+            return model._derivatives_prescribed(x, np.asarray(thdd, dtype=float))
+    elif controller is not None:
+        def rhs(t, x):
+            return model._derivatives(x, model.check_torque(controller(t, x)))
+    else:
+        zero = np.zeros(model.n_joints)
+
+        def rhs(t, x):
+            return model._derivatives(x, zero)
+
+    limit = np.radians(divergence_deg)
+
+    def roll_event(t, x):
+        return limit - abs(x[3])
+
+    def pitch_event(t, x):
+        return limit - abs(x[4])
+
+    for ev in (roll_event, pitch_event):
+        ev.terminal = stop_on_divergence
+        ev.direction = -1
+
+    t_eval = np.arange(0.0, t_final, output_dt)
+    t_eval = np.append(t_eval, t_final) if t_eval[-1] < t_final else t_eval
+    sol = solve_ivp(rhs, (0.0, t_final), x0, method=method, rtol=rtol, atol=atol,
+                    max_step=max_step, t_eval=t_eval, events=(roll_event, pitch_event),
+                    dense_output=False)
+    t, x = sol.t, sol.y.T
+    hits = [te[0] for te in sol.t_events if te.size]
+    diverged = bool(hits)
+    t_div = float(min(hits)) if diverged else None
+    if diverged and stop_on_divergence:
+        # Append the state at the event so the record ends where the chain toppled.
+        ye = [ye_[0] for ye_ in sol.y_events if ye_.size]
+        k = int(np.argmin([te[0] if te.size else np.inf for te in sol.t_events]))
+        t = np.append(t, t_div)
+        x = np.vstack([x, sol.y_events[k][0]])
+        del ye
+    if gait is not None:
+        tau = np.empty((t.size, model.n_joints))
+        for i, ti in enumerate(t):
+            th, thd, thdd = gait(ti)
+            x[i, s["theta"]], x[i, s["theta_dot"]] = th, thd
+            tau[i] = model.prescribed_torque(x[i], thdd)
+    elif controller is not None:
+        tau = np.array([controller(ti, xi) for ti, xi in zip(t, x)])
+    else:
+        tau = np.zeros((t.size, model.n_joints))
+    if sol.status == -1:
+        raise ModelInputError(f"integration failed: {sol.message}")
+    return Trajectory(t=t, x=x, tau=tau, diverged=diverged, divergence_time=t_div,
+                      message=sol.message, nfev=int(sol.nfev))
