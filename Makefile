@@ -16,11 +16,28 @@ export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt setup.py setup.cfg package.xml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q -r requirements.txt
+MSG_FILES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
+MSG_STAMP := $(VENV)/.msgs-stamp
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml $(MSG_STAMP)
 	$(PY) -m pip install -q --no-deps -e .
 	touch $(STAMP)
+
+$(VENV)/.reqs-stamp: requirements.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q -r requirements.txt
+	touch $@
+
+# The snake_glider_msgs interface package, built with CMake and installed into the venv
+# prefix (shared/ROS_ENV.md, route 1), so the wheels' bootstrapper finds it.
+$(MSG_STAMP): $(VENV)/.reqs-stamp $(MSG_FILES)
+	rm -rf build/msgs && mkdir -p build/msgs
+	cd build/msgs && AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
+	  cmake $(CURDIR)/msg_defs -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
+	  -DPython3_EXECUTABLE=$(CURDIR)/$(PY) -DBUILD_TESTING=OFF > cmake.log \
+	  && $(MAKE) --no-print-directory -j2 install > make.log \
+	  || { tail -30 cmake.log make.log 2>/dev/null; exit 1; }
+	touch $@
 
 glide: setup
 	$(PY) -m snake_glider_sim.glide_offline

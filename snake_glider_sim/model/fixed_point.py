@@ -13,8 +13,10 @@ link sees the same span-normal speed ``V`` and the same angle of attack ``alpha*
 family is parametrised here by
 
 * ``sweep_deg``: the sweep angle shared by all links (angle between the velocity and the
-  plane normal to the span), which sets the velocity component along link 1
-  (``v_x = V tan(sweep)``, head first), and
+  plane normal to the span), signed: it sets the velocity component along link 1,
+  ``v_x = V tan(sweep)`` (positive: towards the head of link 1), with ``v_y = V cos(alpha*)``
+  (the mirror-image members with ``v_y < 0`` are not listed: they are the same glides
+  reflected left to right), and
 * ``pattern``: for each link 2..n, which of the four directions with that sweep it takes
   relative to link 1 (``theta = 0`` 'A', ``-2 delta`` 'B', ``pi`` 'a', ``pi - 2 delta`` 'b',
   with ``delta = atan2(v_x, v_y)``).
@@ -40,11 +42,11 @@ from .errors import ModelInputError
 MAX_FIXED_POINT_AOA_DEG = 60.0
 
 #: Default family member per n: (sweep_deg, pattern). Chosen by select_fixed_point on the
-#: grid sweep 5..85 deg (5 deg steps) x all non-folding patterns, default LQR weights and
+#: grid SELECTION_SWEEPS_DEG x all non-folding patterns, default LQR weights and
 #: rule='closed_loop' (test/test_fixed_point.py re-runs that selection). Other n: default_member.
 DEFAULT_FAMILY_MEMBER = {
-    3: (45.0, "Ba"),   # C-shape: theta = (-96.8, 180) deg
-    4: (30.0, "Aba"),  # C-shape: theta = (0, 113.9, 180) deg
+    3: (-45.0, "Ba"),   # C-shape: theta = (96.8, 180) deg
+    4: (-35.0, "Baa"),  # C-shape: theta = (76.5, 180, 180) deg
 }
 
 
@@ -124,8 +126,8 @@ def family_member(model, sweep_deg, pattern):
     """The equal-angle fixed point with the given sweep and pattern (exact construction)."""
     n = model.n
     _check_pattern(pattern, n)
-    if not (0.0 <= sweep_deg < 89.0):
-        raise ModelInputError(f"sweep_deg must be in [0, 89) deg, got {sweep_deg}")
+    if not (-89.0 < sweep_deg < 89.0):
+        raise ModelInputError(f"sweep_deg must be in (-89, 89) deg, got {sweep_deg}")
     if not model.aerodynamics:
         raise ModelInputError("a glide fixed point needs aerodynamics (model built with "
                               "aerodynamics=False)")
@@ -229,7 +231,7 @@ def default_member(n):
     # Other n: the C-shape of n = 3 generalised: a B run in the middle, 'a' runs at the tail.
     k = max(1, (n - 1) // 3)
     pattern = "A" * k + "B" * (n - 1 - 2 * k) + "a" * k
-    return 40.0, pattern[: n - 1]
+    return -45.0, pattern[: n - 1]
 
 
 def dominant_pole(poles):
@@ -244,7 +246,14 @@ def dominant_pole(poles):
 NEUTRAL_POLE_TOL = 1e-3
 
 
-def select_fixed_point(model, sweeps_deg=np.arange(5.0, 86.0, 5.0), patterns=None,
+#: Default selection grid: the half of the family whose velocity has a backward component
+#: along link 1 (v_x < 0). On the other half (v_x > 0) the rule's pick for n = 3,
+#: (45 deg, 'Ba'), has an LQR basin that misses the paper's figure-3 start (it settles at
+#: phi = -27 deg); see README "Fixed point".
+SELECTION_SWEEPS_DEG = np.arange(-85.0, -4.0, 5.0)
+
+
+def select_fixed_point(model, sweeps_deg=SELECTION_SWEEPS_DEG, patterns=None,
                        rule="closed_loop", Q=None, R=None):
     """Apply the paper's rule over a grid of equal-angle family members.
 

@@ -135,3 +135,44 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
         raise ModelInputError(f"integration failed: {sol.message}")
     return Trajectory(t=t, x=x, tau=tau, diverged=diverged, divergence_time=t_div,
                       message=sol.message, nfev=int(sol.nfev))
+
+
+#: Choices of the "forward" direction of figure 8D's initial velocity (MODEL_NOTES.md).
+FORWARD_DIRECTIONS = ("principal_axis", "link1", "head_tail_chord")
+
+
+def passive_initial_state(model, gait, forward_speed=8.0, sinking_speed=3.0,
+                          forward="principal_axis"):
+    """Figure 8D's start: upright (phi = psi = chi = 0, omega = 0), the gait's shape at t = 0,
+    and a centre-of-mass velocity of ``forward_speed`` forward and ``sinking_speed`` down (m/s).
+
+    ``forward`` picks the in-plane direction called forward, which the paper leaves open:
+    'principal_axis' (long principal axis of the initial shape, oriented head-wards; matches
+    the paper's first 5 s best), 'link1' (the body x axis) or 'head_tail_chord' (from the
+    tail end to the head).
+    """
+    if forward not in FORWARD_DIRECTIONS:
+        raise ModelInputError(f"forward must be one of {FORWARD_DIRECTIONS}, got {forward!r}")
+    for name, value in (("forward_speed", forward_speed), ("sinking_speed", sinking_speed)):
+        if not np.isfinite(value):
+            raise ModelInputError(f"{name} must be finite, got {value}")
+    theta, theta_dot, _ = gait(0.0)
+    theta = model._check_shape_vector(theta, "gait theta")
+    theta_dot = model._check_shape_vector(theta_dot, "gait theta_dot")
+    _, e, c, joints, G = model.shape_geometry(theta)
+    head_tail = -joints[-1] / np.linalg.norm(joints[-1])
+    if forward == "link1":
+        f = np.array([1.0, 0.0, 0.0])
+    elif forward == "head_tail_chord":
+        f = head_tail
+    else:
+        d = G[:, :2] - G[:, :2].mean(axis=0)
+        w, vecs = np.linalg.eigh(d.T @ d)
+        f = np.array([vecs[0, -1], vecs[1, -1], 0.0])
+        if f @ head_tail < 0:
+            f = -f
+    v_com = forward_speed * f + np.array([0.0, 0.0, -sinking_speed])
+    # Head velocity so that the CoM moves at v_com while the shape changes (omega = 0).
+    Gdot = (model._W * theta_dot[None, :]) @ c[1:]
+    v_head = v_com - Gdot.mean(axis=0)
+    return model.make_state(velocity=v_head, theta=theta, theta_dot=theta_dot)

@@ -1,0 +1,60 @@
+"""A, B about the fixed point against central differences; open loop unstable, LQR stable."""
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from snake_glider_sim.model import ChainModel, linearize, lqr_controller, simulate
+
+
+def central_difference(model, fp, h=1e-6):
+    idx = model.reduced_indices
+    x_e, tau_e = fp.state, fp.torque
+    A = np.empty((idx.size, idx.size))
+    for k, i in enumerate(idx):
+        dp, dm = x_e.copy(), x_e.copy()
+        dp[i] += h
+        dm[i] -= h
+        A[:, k] = (model.derivatives(0, dp, tau_e)[idx] - model.derivatives(0, dm, tau_e)[idx]) / (2 * h)
+    B = np.empty((idx.size, model.n_joints))
+    for k in range(model.n_joints):
+        d = np.zeros(model.n_joints)
+        d[k] = 1e-5
+        B[:, k] = (model.derivatives(0, x_e, tau_e + d)[idx]
+                   - model.derivatives(0, x_e, tau_e - d)[idx]) / 2e-5
+    return A, B
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_A_B_match_central_differences(n):
+    model = ChainModel(n)
+    fp = model.fixed_point()
+    A, B = linearize(model, fp)
+    A_fd, B_fd = central_difference(model, fp)
+    assert A.shape == (8 + 2 * (n - 1),) * 2 and B.shape == (8 + 2 * (n - 1), n - 1)
+    assert np.allclose(A, A_fd, rtol=1e-5, atol=1e-5 * np.abs(A).max())
+    assert np.allclose(B, B_fd, rtol=1e-5, atol=1e-5 * np.abs(B).max())
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_linear_model_predicts_small_nonlinear_response(n):
+    model = ChainModel(n)
+    fp = model.fixed_point()
+    A, _ = linearize(model, fp)
+    idx = model.reduced_indices
+    dx0 = np.zeros(idx.size)
+    dx0[0], dx0[1] = 1e-5, -1e-5  # phi, psi
+    x0 = fp.state.copy()
+    x0[idx] += dx0
+    tr = simulate(model, x0, 0.3, controller=lambda t, x: fp.torque, rtol=1e-10, atol=1e-13)
+    lin = expm(A * tr.t[-1]) @ dx0
+    nonlin = tr.x[-1][idx] - fp.state[idx]
+    assert np.linalg.norm(nonlin - lin) < 1e-3 * np.linalg.norm(lin)
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_open_loop_unstable_lqr_closed_loop_stable(n):
+    model = ChainModel(n)
+    ctrl = lqr_controller(model)
+    assert np.max(np.linalg.eigvals(ctrl.A).real) > 0.1
+    assert np.max(ctrl.closed_loop_poles.real) < -1e-3
+    assert ctrl.K.shape == (n - 1, 8 + 2 * (n - 1))
