@@ -115,12 +115,10 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
     diverged = bool(hits)
     t_div = float(min(hits)) if diverged else None
     if diverged and stop_on_divergence:
-        # Append the state at the event so the record ends where the chain toppled.
-        ye = [ye_[0] for ye_ in sol.y_events if ye_.size]
+        # End the record at the event, where the chain toppled.
         k = int(np.argmin([te[0] if te.size else np.inf for te in sol.t_events]))
         t = np.append(t, t_div)
         x = np.vstack([x, sol.y_events[k][0]])
-        del ye
     if gait is not None:
         tau = np.empty((t.size, model.n_joints))
         for i, ti in enumerate(t):
