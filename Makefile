@@ -19,8 +19,9 @@ setup: $(STAMP)
 MSG_FILES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
 MSG_STAMP := $(VENV)/.msgs-stamp
 
-$(STAMP): requirements.txt setup.py setup.cfg package.xml $(MSG_STAMP)
+$(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP)
 	$(PY) -m pip install -q --no-deps -e .
+	$(PY) -m snake_glider_sim.ament_layout $(CURDIR)/$(VENV)
 	touch $(STAMP)
 
 $(VENV)/.reqs-stamp: requirements.txt

@@ -1,5 +1,17 @@
 """snake_glider: the n-chain flying-snake glider model and its ROS 2 nodes (ament_python)."""
+import importlib.util
+import os
+
 from setuptools import find_packages, setup
+
+# The one list of executables (snake_glider_sim/ament_layout.py), read without importing the
+# package (its dependencies need not be installed yet).
+_spec = importlib.util.spec_from_file_location(
+    "ament_layout", os.path.join(os.path.dirname(os.path.abspath(__file__)), "snake_glider_sim",
+                                 "ament_layout.py"))
+_layout = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_layout)
+EXECUTABLES = _layout.EXECUTABLES
 
 PACKAGE = "snake_glider_sim"
 
@@ -19,5 +31,7 @@ setup(
     maintainer_email="snake-glider@example.org",
     description="n-chain flying-snake glider model (Jafari et al. 2017) and ROS 2 simulator",
     license="MIT",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "ros2 = snake_glider_sim.ros2_run:main",
+    ] + [f"{name} = {target}" for name, target in EXECUTABLES["snake_glider_sim"].items()]},
 )

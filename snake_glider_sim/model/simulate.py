@@ -174,3 +174,33 @@ def passive_initial_state(model, gait, forward_speed=8.0, sinking_speed=3.0,
     Gdot = (model._W * theta_dot[None, :]) @ c[1:]
     v_head = v_com - Gdot.mean(axis=0)
     return model.make_state(velocity=v_head, theta=theta, theta_dot=theta_dot)
+
+
+def rk4_step(model, x, dt, tau=None, shape=None):
+    """One classical Runge-Kutta step of length ``dt`` (s), for fixed-rate simulators.
+
+    Torque mode: ``tau`` (held constant over the step, zero-order hold). Prescribed-shape
+    mode: ``shape = (theta, theta_dot, theta_ddot)`` at the start of the step, held as a
+    constant shape acceleration over the step (the shape entries of the result follow it).
+    Returns the new state; raises ModelInputError on bad input.
+    """
+    x = model.check_state(x)
+    if shape is None:
+        tau = model.check_torque(tau)
+
+        def f(y):
+            return model._derivatives(y, tau)
+    else:
+        th, thd, thdd = (model._check_shape_vector(v, name) for v, name in
+                         zip(shape, ("theta", "theta_dot", "theta_ddot")))
+        x = x.copy()
+        s = model.slices
+        x[s["theta"]], x[s["theta_dot"]] = th, thd
+
+        def f(y):
+            return model._derivatives_prescribed(y, thdd)
+    k1 = f(x)
+    k2 = f(x + 0.5 * dt * k1)
+    k3 = f(x + 0.5 * dt * k2)
+    k4 = f(x + dt * k3)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

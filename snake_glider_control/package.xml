@@ -1,0 +1,15 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>snake_glider_control</name>
+  <version>0.1.0</version>
+  <description>Controller nodes (LQR, torque undulation, kinematic gait) for the snake_glider simulator</description>
+  <maintainer email="snake-glider@example.org">snake_glider developers</maintainer>
+  <license>MIT</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>snake_glider_msgs</exec_depend>
+  <exec_depend>snake_glider_sim</exec_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

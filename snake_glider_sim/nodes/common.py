@@ -1,0 +1,85 @@
+"""Plumbing shared by the ROS 2 nodes: environment, clean spin/shutdown, message conversion.
+
+This is the only place where the model's state vector meets ROS messages; the physics stays
+in snake_glider_sim.model.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+import numpy as np
+
+# The wheels' ament index lives in the venv prefix; ament_index_python raises without it.
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+#: Topic and service names (relative, so a namespace or remapping moves them all).
+STATE_TOPIC = "state"
+COMMAND_TOPIC = "joint_command"
+JOINT_STATES_TOPIC = "joint_states"
+DIAGNOSTICS_TOPIC = "diagnostics"
+CLOCK_TOPIC = "/clock"
+
+
+def time_to_msg(t_s):
+    from builtin_interfaces.msg import Time
+
+    sec = int(np.floor(t_s))
+    nanosec = int(round((t_s - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def msg_to_time(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def state_from_msg(model, msg):
+    """The model's state vector from a snake_glider_msgs/ChainState (raises on mismatch)."""
+    from snake_glider_sim.model import ModelInputError
+
+    if msg.n_links != model.n:
+        raise ModelInputError(f"state message has n_links={msg.n_links}, controller was "
+                              f"built for {model.n}")
+    return model.make_state(
+        position=(msg.head_position.x, msg.head_position.y, msg.head_position.z),
+        euler=msg.euler,
+        velocity=(msg.head_velocity.x, msg.head_velocity.y, msg.head_velocity.z),
+        omega=(msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z),
+        theta=msg.shape_angle, theta_dot=msg.shape_rate)
+
+
+def spin_until_shutdown(node):
+    """Spin; on Ctrl-C or SIGTERM destroy the node and shut down cleanly (exit code 0)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        closer = getattr(node, "close", None)
+        if closer is not None:
+            closer()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def run_node(node_factory, argv=None):
+    """Init rclpy, build the node (a one-line error and exit 2 on bad parameters), spin."""
+    import rclpy
+
+    from snake_glider_sim.model import ModelInputError
+
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    try:
+        node = node_factory()
+    except (ModelInputError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    spin_until_shutdown(node)
+    return 0
