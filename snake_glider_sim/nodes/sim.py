@@ -43,6 +43,8 @@ PARAMETERS = {
     "step_dt": (0.001, "fixed RK4 integration step, s (> 0, <= 1/rate_hz)"),
     "real_time_factor": (1.0, "sim seconds per wall second; 0 = as fast as possible"),
     "wait_for_command": (True, "hold the initial state (time stopped) until the first command"),
+    "min_subscribers": (0, "publish nothing until the state topic has this many subscribers"),
+    "end_time_s": (0.0, "stop integrating and publishing at this sim time, s (0: never)"),
     "lockstep": (False, "wait for a command stamped with the current state before each step"),
     "command_mode": ("effort", "'effort' (joint torques) or 'position' (prescribed shape)"),
     "command_timeout_s": (0.5, "watchdog: wall seconds without a command before the safe state"),
@@ -77,6 +79,8 @@ class SimNode(Node):
         self.create_service(Step, "step", self._on_step)
 
         self.paused = False
+        self.published = 0
+        self.finished = False
         self.reset_simulation(self.cfg["n_links"], self.cfg["initial_condition"])
         self._timer = None
         self._start_timer()
@@ -99,6 +103,10 @@ class SimNode(Node):
                                   f"got {cfg['n_links']!r}")
         for name in ("rate_hz", "step_dt", "command_timeout_s", "max_effort", "divergence_deg"):
             positive(name)
+        if not isinstance(cfg["min_subscribers"], int) or cfg["min_subscribers"] < 0:
+            raise ModelInputError("parameter min_subscribers must be an integer >= 0")
+        if not isinstance(cfg["end_time_s"], (int, float)) or not cfg["end_time_s"] >= 0:
+            raise ModelInputError("parameter end_time_s must be >= 0 (0: never)")
         rtf = cfg["real_time_factor"]
         if not isinstance(rtf, (int, float)) or not math.isfinite(rtf) or rtf < 0:
             raise ModelInputError(f"parameter real_time_factor must be >= 0 (0 = as fast as "
@@ -253,6 +261,15 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ stepping
     def _on_timer(self):
+        if self.state_pub.get_subscription_count() < self.cfg["min_subscribers"]:
+            return  # nobody (or not everybody) listening yet: nothing would be recorded
+        end = self.cfg["end_time_s"]
+        if end > 0 and self.t >= end - 1e-9:
+            if not self.finished:
+                self.finished = True
+                self.get_logger().info(f"run complete at t = {self.t:.3f} s: published "
+                                       f"{self.published} state messages")
+            return
         self._watchdog()
         if self.paused or self.status != ChainState.STATUS_RUNNING:
             if self.status != ChainState.STATUS_RUNNING:
@@ -339,6 +356,7 @@ class SimNode(Node):
         msg.aero_force = [Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
                           for f in tel.aero_force]
         self.state_pub.publish(msg)
+        self.published += 1
         js = JointState()
         js.header = msg.header
         js.name = msg.joint_names
@@ -347,6 +365,11 @@ class SimNode(Node):
         js.effort = msg.joint_effort
         self.joint_pub.publish(js)
         self.clock_pub.publish(Clock(clock=stamp))
+
+    def close(self):
+        """Called on shutdown: say how much was published (the recorder tests compare)."""
+        print(f"sim: published {self.published} state messages, last t = {self.t:.3f} s",
+              flush=True)
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):

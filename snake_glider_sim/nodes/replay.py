@@ -1,0 +1,139 @@
+"""Replay a recorded MCAP into Rerun: ``ros2 run snake_glider_sim replay FILE.mcap``.
+
+    replay FILE.mcap --output out.rrd      # write a Rerun recording (default: FILE.rrd)
+    replay FILE.mcap --serve               # serve to a viewer on 127.0.0.1 (gRPC + web viewer)
+
+Logs, on a sim-time duration timeline ``sim_time``: the chain in 3D (``world/chain`` line
+strip of the joints, ``world/head_trail``), roll/pitch/yaw (``plots/angles/*``), centre-of-mass
+velocity (``plots/com_velocity/*``), joint angles and torques (``plots/joints/*``), and angle
+of attack per link (``plots/angle_of_attack/*``), with a blueprint that lays out the views.
+Bad files (missing, empty, truncated, not MCAP, no snake_glider state) give a one-line error.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+os.environ.setdefault("RERUN_ANALYTICS", "0")  # never send usage data
+
+
+class ReplayError(Exception):
+    """The file cannot be replayed; the message says why."""
+
+
+def _read_states(path):
+    if not os.path.isfile(path):
+        raise ReplayError(f"{path}: no such file")
+    if os.path.getsize(path) == 0:
+        raise ReplayError(f"{path}: file is empty")
+    with open(path, "rb") as fh:
+        magic = fh.read(8)
+    if magic != b"\x89MCAP0\r\n":
+        raise ReplayError(f"{path}: not an MCAP file (bad magic bytes)")
+    from mcap.exceptions import McapError
+    from mcap_ros2.reader import read_ros2_messages
+
+    states, warning = [], None
+    try:
+        for m in read_ros2_messages(path, topics=["/state", "state"]):
+            if m.schema.name != "snake_glider_msgs/msg/ChainState":
+                continue
+            states.append(m.ros_msg)
+    except (McapError, EOFError, ValueError, KeyError, IndexError) as exc:
+        if not states:
+            raise ReplayError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from None
+        warning = (f"{path}: file is damaged after {len(states)} state messages "
+                   f"({type(exc).__name__}); replaying what was readable")
+    if not states:
+        raise ReplayError(f"{path}: no snake_glider_msgs/msg/ChainState messages on /state")
+    return states, warning
+
+
+def log_states(rec, states):
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    n = len(states[0].link_points) - 1
+    rec.send_blueprint(rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="chain"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="plots/angles", name="roll / pitch / yaw (deg)"),
+                rrb.TimeSeriesView(origin="plots/com_velocity", name="CoM velocity (m/s)"),
+                rrb.TimeSeriesView(origin="plots/joints", name="joints (deg, mN m)"),
+                rrb.TimeSeriesView(origin="plots/angle_of_attack", name="angle of attack (deg)"),
+            ),
+            column_shares=[2, 3],
+        )))
+    trail = []
+    for msg in states:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        rec.set_time("sim_time", duration=t)
+        pts = [[p.x, p.y, p.z] for p in msg.link_points]
+        rec.log("world/chain", rr.LineStrips3D([pts], radii=0.004))
+        rec.log("world/joints", rr.Points3D(pts, radii=0.006))
+        trail.append(pts[0])
+        rec.log("world/head_trail", rr.LineStrips3D([trail[-2000:]], radii=0.001))
+        for name, value in zip(("roll", "pitch", "yaw"), msg.roll_pitch_yaw):
+            rec.log(f"plots/angles/{name}", rr.Scalars(math.degrees(value)))
+        v = msg.com_velocity
+        for name, value in zip(("x", "y", "z"), (v.x, v.y, v.z)):
+            rec.log(f"plots/com_velocity/{name}", rr.Scalars(value))
+        for j, name in enumerate(msg.joint_names):
+            rec.log(f"plots/joints/{name}/angle", rr.Scalars(math.degrees(msg.joint_position[j])))
+            rec.log(f"plots/joints/{name}/torque", rr.Scalars(msg.joint_effort[j] * 1e3))
+        for k in range(n):
+            rec.log(f"plots/angle_of_attack/link_{k + 1}",
+                    rr.Scalars(math.degrees(msg.angle_of_attack[k])))
+
+
+def mcap_to_rrd(mcap_path, rrd_path):
+    """Write a Rerun recording of an MCAP; returns (number of states, warning or None)."""
+    import rerun as rr
+
+    states, warning = _read_states(mcap_path)
+    rec = rr.RecordingStream("snake_glider_replay")
+    rec.save(rrd_path)
+    log_states(rec, states)
+    rec.flush()
+    rec.disconnect()
+    return len(states), warning
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="Replay a snake_glider MCAP into Rerun")
+    ap.add_argument("mcap")
+    ap.add_argument("--output", help="the .rrd to write (default: next to the MCAP)")
+    ap.add_argument("--serve", action="store_true",
+                    help="serve the recording to a viewer on 127.0.0.1 instead of writing it")
+    args = ap.parse_args(argv)
+    try:
+        if args.serve:
+            import rerun as rr
+
+            states, warning = _read_states(args.mcap)
+            rec = rr.RecordingStream("snake_glider_replay")
+            url = rec.serve_grpc(grpc_port=9876, server_memory_limit="1GB")
+            rr.serve_web_viewer(web_port=9090, open_browser=False, connect_to=url)
+            log_states(rec, states)
+            print(f"serving on {url} (web viewer http://127.0.0.1:9090); Ctrl-C to stop")
+            import time
+            while True:
+                time.sleep(1)
+        out = args.output or os.path.splitext(args.mcap)[0] + ".rrd"
+        count, warning = mcap_to_rrd(args.mcap, out)
+    except ReplayError as exc:
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+    if warning:
+        print(f"replay: warning: {warning}", file=sys.stderr)
+    print(f"replay: {count} states -> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
