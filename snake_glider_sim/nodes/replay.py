@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from struct import error as struct_error
 import os
 import sys
 
@@ -33,15 +34,17 @@ def _read_states(path):
     if magic != b"\x89MCAP0\r\n":
         raise ReplayError(f"{path}: not an MCAP file (bad magic bytes)")
     from mcap.exceptions import McapError
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     states, warning = [], None
     try:
-        for m in read_ros2_messages(path, topics=["/state", "state"]):
-            if m.schema.name != "snake_glider_msgs/msg/ChainState":
-                continue
-            states.append(m.ros_msg)
-    except (McapError, EOFError, ValueError, KeyError, IndexError) as exc:
+        with open(path, "rb") as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            for schema, _, _, msg in reader.iter_decoded_messages(topics=["/state"]):
+                if schema is not None and schema.name == "snake_glider_msgs/msg/ChainState":
+                    states.append(msg)
+    except (McapError, EOFError, ValueError, KeyError, IndexError, struct_error) as exc:
         if not states:
             raise ReplayError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from None
         warning = (f"{path}: file is damaged after {len(states)} state messages "

@@ -80,6 +80,7 @@ class SimNode(Node):
 
         self.paused = False
         self.published = 0
+        self._last_publish_wall = -math.inf
         self.finished = False
         self.reset_simulation(self.cfg["n_links"], self.cfg["initial_condition"])
         self._timer = None
@@ -276,11 +277,14 @@ class SimNode(Node):
                 self.t += 1.0 / self.cfg["rate_hz"]  # the clock goes on, the state is frozen
             self.publish()
             return
-        if self.cfg["wait_for_command"] and self.last_command_wall is None:
-            self.publish()  # a glider left alone topples: wait for a controller
+        waiting = (self.cfg["wait_for_command"] and self.last_command_wall is None) or \
+            (self.cfg["lockstep"] and self.last_command_stamp < self.t - 1e-9)
+        if waiting:
+            # A glider left alone topples: hold the state until a controller answers, and
+            # repeat it (at most every 0.2 s) so that a newly started controller sees it.
+            if time.monotonic() - self._last_publish_wall > 0.2:
+                self.publish()
             return
-        if self.cfg["lockstep"] and self.last_command_stamp < self.t - 1e-9:
-            return  # wait for the controller's answer to the last published state
         self.advance(1)
         self.publish()
 
@@ -357,6 +361,7 @@ class SimNode(Node):
                           for f in tel.aero_force]
         self.state_pub.publish(msg)
         self.published += 1
+        self._last_publish_wall = time.monotonic()
         js = JointState()
         js.header = msg.header
         js.name = msg.joint_names

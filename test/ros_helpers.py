@@ -1,0 +1,89 @@
+"""Helpers for the ROS 2 integration tests: real processes on a private ROS_DOMAIN_ID."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_next_domain = [10 + (os.getpid() % 50) * 4]
+
+
+def new_domain():
+    _next_domain[0] += 1
+    return _next_domain[0] % 230 + 1
+
+
+def ros_env(domain):
+    # (rclpy in the test process may leave odd entries in os.environ; pass only valid names)
+    env = {k: v for k, v in os.environ.items() if "=" not in k and k}
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=os.path.join(REPO, "build", "ros_log"), RERUN_ANALYTICS="0")
+    return env
+
+
+def start(package, exe, params, domain, log_path):
+    cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", package, exe, "--ros-args"]
+    for k, v in params.items():
+        cmd += ["-p", f"{k}:={v}"]
+    log = open(log_path, "w")
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=ros_env(domain),
+                            cwd=REPO)
+
+
+def stop(proc, sig=signal.SIGINT, timeout=20):
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def published_count(sim_log):
+    with open(sim_log) as fh:
+        m = re.findall(r"published (\d+) state messages", fh.read())
+    return int(m[-1]) if m else None
+
+
+class Monitor:
+    """An in-test rclpy node that keeps the latest ChainState (and all of them)."""
+
+    def __init__(self, domain):
+        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.node import Node
+        from snake_glider_msgs.msg import ChainState
+
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain)
+        self.node = Node("test_monitor", context=self.context)
+        self.states = []
+        self.node.create_subscription(ChainState, "state", self.states.append, 1000)
+
+    def spin_until(self, predicate, timeout):
+        from rclpy.executors import SingleThreadedExecutor
+
+        ex = SingleThreadedExecutor(context=self.context)
+        ex.add_node(self.node)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            ex.spin_once(timeout_sec=0.05)
+            if self.states and predicate(self.states[-1]):
+                ex.remove_node(self.node)
+                return True
+        ex.remove_node(self.node)
+        return False
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9

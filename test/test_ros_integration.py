@@ -1,0 +1,131 @@
+"""Integration tests over real rclpy processes and Fast DDS (each test its own ROS_DOMAIN_ID)."""
+import math
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from ros_helpers import Monitor, new_domain, published_count, ros_env, start, stamp, stop
+
+pytestmark = pytest.mark.ros
+
+
+def test_glide_lqr_converges_and_mcap_has_every_message(tmp_path):
+    from snake_glider_sim.nodes.glide import run_glide
+
+    out = str(tmp_path / "glide.mcap")
+    s = run_glide("lqr", 3, 15.0, 30.0, 40.0, output=out, rrd=True, domain_id=new_domain())
+    assert s["status"] == "running" and s["final_time_s"] == pytest.approx(15.0)
+    assert abs(s["phi_deg"]) < 0.5 and abs(s["psi_deg"]) < 0.5  # converged (fig. 3)
+    assert all(code == 0 for code in s["exit_codes"].values()), s["exit_codes"]
+
+    # Every published state is in the file: counts, steps without gaps, stamps in order.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    def read_ros2_messages(path, topics=None):
+        with open(path, "rb") as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            for _, channel, _, msg in reader.iter_decoded_messages(topics=topics):
+                yield msg
+
+    published = published_count(os.path.join(s["logs"], "sim.log"))
+    states = list(read_ros2_messages(out, topics=["/state"]))
+    assert published and len(states) == published
+    steps = [m.step for m in states]
+    assert steps[-1] == 1500 and sorted(set(steps)) == list(range(1501))
+    stamps = [stamp(m) for m in states]
+    assert all(b >= a for a, b in zip(stamps, stamps[1:])) and stamps[-1] == pytest.approx(15.0)
+    with open(out, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert reader.get_header().profile == "ros2"
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert {"/state", "/joint_command", "/joint_states", "/clock"} <= set(topics)
+        for ch in topics.values():
+            assert ch.message_encoding == "cdr" and "offered_qos_profiles" in ch.metadata
+            assert summary.schemas[ch.schema_id].encoding == "ros2msg"
+        counts = summary.statistics.channel_message_counts
+        assert counts[topics["/state"].id] == published
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert meta["snake_glider_run"]["controller"] == "lqr"
+        assert meta["snake_glider_run"]["dropped_states"] == "0"
+    # Every schema decodes: read every message of every topic.
+    n_all = sum(1 for _ in read_ros2_messages(out))
+    assert n_all == sum(counts.values())
+
+    # rerun's own MCAP importer accepts the file.
+    rerun = os.path.join(os.path.dirname(os.sys.executable), "rerun")
+    conv = subprocess.run([rerun, "mcap", "convert", out, "-o", str(tmp_path / "conv.rrd")],
+                          capture_output=True, text=True, env=ros_env(0), timeout=300)
+    assert conv.returncode == 0, conv.stderr[-2000:]
+    assert os.path.getsize(tmp_path / "conv.rrd") > 1000
+
+    # The replay's .rrd has the chain, the plots and the sim-time timeline.
+    import rerun.chunk as rc
+
+    rows = {}
+    timelines = set()
+    for chunk in rc.RrdReader(s["rrd"]).store().stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+        timelines |= set(chunk.timeline_names)
+    for entity in ("/world/chain", "/world/head_trail", "/plots/angles/roll",
+                   "/plots/angles/pitch", "/plots/com_velocity/z", "/plots/joints/joint_1/torque",
+                   "/plots/angle_of_attack/link_3"):
+        assert rows.get(entity) == published, (entity, rows.get(entity))
+    assert "sim_time" in timelines
+
+
+def test_swap_lqr_for_torque_undulation_mid_run(tmp_path):
+    domain = new_domain()
+    sim = start("snake_glider_sim", "sim", {"real_time_factor": 0.0, "lockstep": "true",
+                                            "min_subscribers": 1}, domain, tmp_path / "sim.log")
+    lqr = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr.log")
+    mon = Monitor(domain)
+    try:
+        assert mon.spin_until(lambda m: stamp(m) >= 3.0, 120), "sim did not reach 3 s with lqr"
+        assert stop(lqr) == 0
+        t_swap = stamp(mon.states[-1])
+        tu = start("snake_glider_control", "torque_undulation", {"amplitude": 0.5},
+                   domain, tmp_path / "tu.log")
+        assert mon.spin_until(lambda m: stamp(m) >= t_swap + 6.0, 180), \
+            "sim did not go on under torque_undulation"
+        last = mon.states[-1]
+        assert last.status == 0
+        late = [m for m in mon.states if stamp(m) > t_swap + 3.0]
+        phi_psi = np.degrees([[m.euler[0], m.euler[1]] for m in late])
+        assert np.abs(phi_psi).max() < 15.0  # upright, oscillating about the fixed point
+        assert np.abs(phi_psi).max() > 0.05  # ... and the periodic term is acting
+        assert stop(tu) == 0
+    finally:
+        mon.close()
+        assert stop(sim) == 0
+        stop(lqr)
+
+
+def test_kinematic_gait_drives_20_links_in_position_mode(tmp_path):
+    from snake_glider_sim.model import TravellingWaveGait
+
+    domain = new_domain()
+    sim = start("snake_glider_sim", "sim", {"n_links": 20, "command_mode": "position",
+                                            "initial_condition": "passive",
+                                            "real_time_factor": 0.0, "lockstep": "true",
+                                            "min_subscribers": 1}, domain, tmp_path / "sim.log")
+    gait = start("snake_glider_control", "kinematic_gait", {"frequency_hz": 1.6}, domain,
+                 tmp_path / "gait.log")
+    mon = Monitor(domain)
+    try:
+        assert mon.spin_until(lambda m: stamp(m) >= 1.0, 240), "20-link run did not reach 1 s"
+        ref = TravellingWaveGait(20, 1.6)
+        m = mon.states[-1]
+        th, _, _ = ref(stamp(m))
+        assert m.n_links == 20 and m.status == 0
+        # The shape follows equation (7) (to the command's one-period hold).
+        assert np.abs(np.asarray(m.shape_angle) - th).max() < 0.1
+        assert max(abs(math.degrees(m.euler[0])), abs(math.degrees(m.euler[1]))) < 80
+        assert np.all(np.isfinite(m.joint_effort))
+    finally:
+        mon.close()
+        assert stop(gait) == 0
+        assert stop(sim) == 0
