@@ -1,5 +1,6 @@
 # Two commands on a fresh machine:
-#   make glide   set up .venv and run the main job (15 s LQR glide of the 3-link chain)
+#   make glide   set up .venv and run the main job: sim + lqr + recorder as ROS 2 processes,
+#                a 15 s glide of the 3-link chain, recorded to bags/ (MCAP and Rerun .rrd)
 #   make test    set up .venv and run the test suite (what .ci/run calls)
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -12,7 +13,7 @@ export ROS_LOG_DIR := $(CURDIR)/build/ros_log
 export RERUN_ANALYTICS := 0
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: setup glide test bench clean
+.PHONY: setup glide test bench example-bag clean
 
 setup: $(STAMP)
 
@@ -41,13 +42,18 @@ $(MSG_STAMP): $(VENV)/.reqs-stamp $(MSG_FILES)
 	touch $@
 
 glide: setup
-	$(PY) -m snake_glider_sim.glide_offline
+	$(VENV)/bin/ros2 run snake_glider_sim glide
 
 test: setup
 	$(PY) -m pytest -q test
 
 bench: setup
 	$(PY) benchmarks/bench_model.py
+
+# Regenerate the small committed example recording (bags/example/).
+example-bag: setup
+	rm -rf bags/example && $(VENV)/bin/ros2 run snake_glider_sim glide --duration 3 \
+	  --output bags/example/lqr_n3_3s.mcap --no-rrd && rm -rf bags/example/lqr_n3_3s_logs
 
 clean:
 	rm -rf build $(VENV) *.egg-info

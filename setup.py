@@ -22,8 +22,14 @@ setup(
                                     "snake_glider_control", "snake_glider_control.*"]),
     package_data={"snake_glider_sim": ["data/*.csv"]},
     data_files=[
-        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        ("share/ament_index/resource_index/packages",
+         [f"resource/{PACKAGE}", "resource/snake_glider_control"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        # The second ROS package of this repository (controllers), so that
+        # `ros2 run snake_glider_control <controller>` works after a colcon build too.
+        ("share/snake_glider_control", ["snake_glider_control/package.xml"]),
+        ("lib/snake_glider_control",
+         [f"snake_glider_control/scripts/{name}" for name in EXECUTABLES["snake_glider_control"]]),
     ],
     install_requires=["numpy", "scipy", "control", "pyyaml"],
     zip_safe=True,

@@ -34,16 +34,28 @@ def _read_states(path):
     if magic != b"\x89MCAP0\r\n":
         raise ReplayError(f"{path}: not an MCAP file (bad magic bytes)")
     from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
     from mcap_ros2.decoder import DecoderFactory
 
     states, warning = [], None
+    schemas, decoders = {}, {}
+    factory = DecoderFactory()
     try:
         with open(path, "rb") as fh:
-            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-            for schema, _, _, msg in reader.iter_decoded_messages(topics=["/state"]):
-                if schema is not None and schema.name == "snake_glider_msgs/msg/ChainState":
-                    states.append(msg)
+            # Read front to back (not through the summary at the end), so that a file cut
+            # short, e.g. by a killed recorder, still gives every message before the cut.
+            for record in StreamReader(fh).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    schema = schemas.get(record.schema_id)
+                    if record.topic in ("/state", "state") and schema is not None and \
+                            schema.name == "snake_glider_msgs/msg/ChainState":
+                        decoders[record.id] = factory.decoder_for(record.message_encoding,
+                                                                  schema)
+                elif isinstance(record, Message) and record.channel_id in decoders:
+                    states.append(decoders[record.channel_id](record.data))
     except (McapError, EOFError, ValueError, KeyError, IndexError, struct_error) as exc:
         if not states:
             raise ReplayError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from None
