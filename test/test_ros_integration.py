@@ -79,8 +79,10 @@ def test_glide_lqr_converges_and_mcap_has_every_message(tmp_path):
 
 def test_swap_lqr_for_torque_undulation_mid_run(tmp_path):
     domain = new_domain()
+    live = tmp_path / "live.rrd"
     sim = start("snake_glider_sim", "sim", {"real_time_factor": 0.0, "lockstep": "true",
-                                            "min_subscribers": 1}, domain, tmp_path / "sim.log")
+                                            "min_subscribers": 1, "rerun_rrd": str(live)},
+                domain, tmp_path / "sim.log")
     lqr = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr.log")
     mon = Monitor(domain)
     try:
@@ -102,6 +104,13 @@ def test_swap_lqr_for_torque_undulation_mid_run(tmp_path):
         mon.close()
         assert stop(sim) == 0
         stop(lqr)
+    # The simulator's live Rerun log holds the whole run.
+    import rerun.chunk as rc
+
+    rows = {}
+    for chunk in rc.RrdReader(str(live)).store().stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    assert rows["/world/chain"] == published_count(tmp_path / "sim.log")
 
 
 def test_kinematic_gait_drives_20_links_in_position_mode(tmp_path):

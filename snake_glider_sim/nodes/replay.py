@@ -66,11 +66,10 @@ def _read_states(path):
     return states, warning
 
 
-def log_states(rec, states):
-    import rerun as rr
+def send_blueprint(rec):
+    """The layout: the chain in 3D on the left, time series on the right."""
     import rerun.blueprint as rrb
 
-    n = len(states[0].link_points) - 1
     rec.send_blueprint(rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(origin="world", name="chain"),
@@ -82,26 +81,36 @@ def log_states(rec, states):
             ),
             column_shares=[2, 3],
         )))
+
+
+def log_state(rec, msg, trail):
+    """Log one ChainState at its sim time; ``trail`` is a list of past head positions."""
+    import rerun as rr
+
+    rec.set_time("sim_time", duration=msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+    pts = [[p.x, p.y, p.z] for p in msg.link_points]
+    rec.log("world/chain", rr.LineStrips3D([pts], radii=0.004))
+    rec.log("world/joints", rr.Points3D(pts, radii=0.006))
+    trail.append(pts[0])
+    del trail[:-2000]
+    rec.log("world/head_trail", rr.LineStrips3D([trail], radii=0.001))
+    for name, value in zip(("roll", "pitch", "yaw"), msg.roll_pitch_yaw):
+        rec.log(f"plots/angles/{name}", rr.Scalars(math.degrees(value)))
+    v = msg.com_velocity
+    for name, value in zip(("x", "y", "z"), (v.x, v.y, v.z)):
+        rec.log(f"plots/com_velocity/{name}", rr.Scalars(value))
+    for j, name in enumerate(msg.joint_names):
+        rec.log(f"plots/joints/{name}/angle", rr.Scalars(math.degrees(msg.joint_position[j])))
+        rec.log(f"plots/joints/{name}/torque", rr.Scalars(msg.joint_effort[j] * 1e3))
+    for k, aoa in enumerate(msg.angle_of_attack):
+        rec.log(f"plots/angle_of_attack/link_{k + 1}", rr.Scalars(math.degrees(aoa)))
+
+
+def log_states(rec, states):
+    send_blueprint(rec)
     trail = []
     for msg in states:
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        rec.set_time("sim_time", duration=t)
-        pts = [[p.x, p.y, p.z] for p in msg.link_points]
-        rec.log("world/chain", rr.LineStrips3D([pts], radii=0.004))
-        rec.log("world/joints", rr.Points3D(pts, radii=0.006))
-        trail.append(pts[0])
-        rec.log("world/head_trail", rr.LineStrips3D([trail[-2000:]], radii=0.001))
-        for name, value in zip(("roll", "pitch", "yaw"), msg.roll_pitch_yaw):
-            rec.log(f"plots/angles/{name}", rr.Scalars(math.degrees(value)))
-        v = msg.com_velocity
-        for name, value in zip(("x", "y", "z"), (v.x, v.y, v.z)):
-            rec.log(f"plots/com_velocity/{name}", rr.Scalars(value))
-        for j, name in enumerate(msg.joint_names):
-            rec.log(f"plots/joints/{name}/angle", rr.Scalars(math.degrees(msg.joint_position[j])))
-            rec.log(f"plots/joints/{name}/torque", rr.Scalars(msg.joint_effort[j] * 1e3))
-        for k in range(n):
-            rec.log(f"plots/angle_of_attack/link_{k + 1}",
-                    rr.Scalars(math.degrees(msg.angle_of_attack[k])))
+        log_state(rec, msg, trail)
 
 
 def mcap_to_rrd(mcap_path, rrd_path):

@@ -56,6 +56,7 @@ PARAMETERS = {
     "passive_frequency_hz": (1.6, "gait frequency for the 'passive' initial shape, Hz"),
     "divergence_deg": (DIVERGENCE_ANGLE_DEG, "|phi| or |psi| at which the chain has toppled"),
     "on_divergence": ("freeze", "'freeze' (stop integrating) or 'reset'"),
+    "rerun_rrd": ("", "log the run live to this Rerun .rrd file (empty: off)"),
     "coefficient_file": ("", "CSV of aoa_deg, cl, cd (empty: Holden et al. 2014 Re 13000)"),
 }
 
@@ -78,6 +79,16 @@ class SimNode(Node):
         self.create_service(Trigger, "resume", self._on_resume)
         self.create_service(Step, "step", self._on_step)
 
+        self._rerun = None
+        if self.cfg["rerun_rrd"]:
+            import rerun as rr
+
+            from .replay import send_blueprint
+
+            self._rerun = rr.RecordingStream("snake_glider_sim")
+            self._rerun.save(self.cfg["rerun_rrd"])
+            send_blueprint(self._rerun)
+            self._rerun_trail = []
         self.paused = False
         self.published = 0
         self._last_publish_wall = -math.inf
@@ -360,6 +371,10 @@ class SimNode(Node):
         msg.aero_force = [Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
                           for f in tel.aero_force]
         self.state_pub.publish(msg)
+        if self._rerun is not None:
+            from .replay import log_state
+
+            log_state(self._rerun, msg, self._rerun_trail)
         self.published += 1
         self._last_publish_wall = time.monotonic()
         js = JointState()
@@ -375,6 +390,9 @@ class SimNode(Node):
         """Called on shutdown: say how much was published (the recorder tests compare)."""
         print(f"sim: published {self.published} state messages, last t = {self.t:.3f} s",
               flush=True)
+        if self._rerun is not None:
+            self._rerun.flush()
+            self._rerun.disconnect()
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):
