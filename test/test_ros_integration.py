@@ -138,3 +138,53 @@ def test_kinematic_gait_drives_20_links_in_position_mode(tmp_path):
         mon.close()
         assert stop(gait) == 0
         assert stop(sim) == 0
+
+
+def test_services_reset_pause_step_resume(tmp_path):
+    from snake_glider_msgs.srv import Reset, Step
+    from std_srvs.srv import Trigger
+
+    domain = new_domain()
+    sim = start("snake_glider_sim", "sim", {"real_time_factor": 0.0, "lockstep": "true",
+                                            "min_subscribers": 1}, domain, tmp_path / "sim.log")
+    lqr = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr.log")
+    mon = Monitor(domain)
+
+    def call(srv_type, name, request):
+        client = mon.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=30), name
+        future = client.call_async(request)
+        from rclpy.executors import SingleThreadedExecutor
+
+        ex = SingleThreadedExecutor(context=mon.context)
+        ex.add_node(mon.node)
+        ex.spin_until_future_complete(future, timeout_sec=30)
+        ex.remove_node(mon.node)
+        mon.node.destroy_client(client)
+        assert future.done(), name
+        return future.result()
+
+    try:
+        assert mon.spin_until(lambda m: stamp(m) >= 0.5, 60)
+        r = call(Trigger, "pause", Trigger.Request())
+        assert r.success
+        assert mon.spin_until(lambda m: m.status == 2, 10)  # STATUS_PAUSED
+        t_paused = stamp(mon.states[-1])
+        r = call(Step, "step", Step.Request(steps=7))
+        assert r.success
+        assert mon.spin_until(lambda m: stamp(m) >= t_paused + 0.07 - 1e-9, 10)
+        assert stamp(mon.states[-1]) == pytest.approx(t_paused + 0.07, abs=1e-9)
+        r = call(Reset, "reset", Reset.Request(to_fixed_point=True))
+        assert r.success, r.message
+        assert mon.spin_until(lambda m: stamp(m) == 0.0, 10)
+        m = mon.states[-1]
+        assert abs(m.euler[0]) < 1e-12 and abs(m.euler[1]) < 1e-12
+        r = call(Reset, "reset", Reset.Request(n_links=1))
+        assert not r.success and "n_links" in r.message
+        r = call(Trigger, "resume", Trigger.Request())
+        assert r.success
+        assert mon.spin_until(lambda m: stamp(m) >= 0.5 and m.status == 0, 60)
+    finally:
+        mon.close()
+        assert stop(lqr) == 0
+        assert stop(sim) == 0
