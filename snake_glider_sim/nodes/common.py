@@ -71,14 +71,16 @@ def spin_until_shutdown(node):
 def run_node(node_factory, argv=None):
     """Init rclpy, build the node (a one-line error and exit 2 on bad parameters), spin."""
     import rclpy
+    from rclpy.exceptions import ParameterException
 
     from snake_glider_sim.model import ModelInputError
 
     rclpy.init(args=argv if argv is not None else sys.argv)
     try:
         node = node_factory()
-    except (ModelInputError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except (ModelInputError, ValueError, ParameterException, TypeError) as exc:
+        # One line, no traceback: a bad parameter is the user's input, not our bug.
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
     spin_until_shutdown(node)

@@ -16,6 +16,7 @@ import datetime
 import json
 import os
 import re
+import struct
 import sys
 
 from . import common
@@ -91,6 +92,20 @@ def schema_text(ros_type):
     return "\n".join(parts) + "\n"
 
 
+def chain_state_step(cdr):
+    """``ChainState.step`` read straight from the CDR bytes (no full deserialisation).
+
+    Layout after the 4-byte encapsulation header: Header (stamp: int32 sec, uint32 nanosec;
+    frame_id: uint32 length + bytes), uint8 status, then uint64 step aligned to 8 bytes
+    (alignment counted from the end of the encapsulation header).
+    """
+    endian = "<" if cdr[1] == 1 else ">"
+    (length,) = struct.unpack_from(endian + "I", cdr, 12)
+    pos = 16 + length + 1 - 4
+    pos = 4 + ((pos + 7) // 8) * 8
+    return struct.unpack_from(endian + "Q", cdr, pos)[0]
+
+
 def _import_type(ros_type):
     pkg, sub, name = ros_type.split("/")
     module = __import__(f"{pkg}.{sub}", fromlist=[name])
@@ -160,10 +175,7 @@ class RecordNode(Node):
         return cb
 
     def _check_sequence(self, data):
-        from rclpy.serialization import deserialize_message
-        from snake_glider_msgs.msg import ChainState
-
-        step = deserialize_message(data, ChainState).step
+        step = chain_state_step(data)
         last = self._last_step
         if last is not None and step > last + 1:
             self.dropped += step - last - 1

@@ -1,7 +1,7 @@
 """Replay a recorded MCAP into Rerun: ``ros2 run snake_glider_sim replay FILE.mcap``.
 
     replay FILE.mcap --output out.rrd      # write a Rerun recording (default: FILE.rrd)
-    replay FILE.mcap --serve               # serve to a viewer on 127.0.0.1 (gRPC + web viewer)
+    replay FILE.mcap --serve               # serve on 127.0.0.1 (web viewer 9090, gRPC 9876)
 
 Logs, on a sim-time duration timeline ``sim_time``: the chain in 3D (``world/chain`` line
 strip of the joints, ``world/head_trail``), roll/pitch/yaw (``plots/angles/*``), centre-of-mass
@@ -126,6 +126,31 @@ def mcap_to_rrd(mcap_path, rrd_path):
     return len(states), warning
 
 
+#: Where ``--serve`` listens: loopback only.
+SERVE_BIND, SERVE_GRPC_PORT, SERVE_WEB_PORT = "127.0.0.1", 9876, 9090
+
+
+def serve(mcap_path, rrd_path=None):
+    """Convert, then serve the recording with the rerun CLI bound to 127.0.0.1 (the Python
+    SDK's server has no bind option). Blocks until Ctrl-C."""
+    import subprocess
+    import tempfile
+
+    rrd_path = rrd_path or os.path.join(tempfile.mkdtemp(prefix="snake_glider_"), "replay.rrd")
+    count, warning = mcap_to_rrd(mcap_path, rrd_path)
+    if warning:
+        print(f"replay: warning: {warning}", file=sys.stderr)
+    rerun = os.path.join(os.path.dirname(sys.executable), "rerun")
+    cmd = [rerun, "--serve-web", "--bind", SERVE_BIND, "--port", str(SERVE_GRPC_PORT),
+           "--web-viewer-port", str(SERVE_WEB_PORT), rrd_path]
+    print(f"replay: {count} states; web viewer on http://{SERVE_BIND}:{SERVE_WEB_PORT} "
+          f"(gRPC {SERVE_BIND}:{SERVE_GRPC_PORT}); Ctrl-C to stop", flush=True)
+    try:
+        return subprocess.call(cmd, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    except KeyboardInterrupt:
+        return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="Replay a snake_glider MCAP into Rerun")
     ap.add_argument("mcap")
@@ -135,17 +160,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     try:
         if args.serve:
-            import rerun as rr
-
-            states, warning = _read_states(args.mcap)
-            rec = rr.RecordingStream("snake_glider_replay")
-            url = rec.serve_grpc(grpc_port=9876, server_memory_limit="1GB")
-            rr.serve_web_viewer(web_port=9090, open_browser=False, connect_to=url)
-            log_states(rec, states)
-            print(f"serving on {url} (web viewer http://127.0.0.1:9090); Ctrl-C to stop")
-            import time
-            while True:
-                time.sleep(1)
+            return serve(args.mcap, args.output)
         out = args.output or os.path.splitext(args.mcap)[0] + ".rrd"
         count, warning = mcap_to_rrd(args.mcap, out)
     except ReplayError as exc:

@@ -89,6 +89,14 @@ class SimNode(Node):
             self._rerun.save(self.cfg["rerun_rrd"])
             send_blueprint(self._rerun)
             self._rerun_trail = []
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS_TOPIC, 10)
+        self.refused = {kind: 0 for kind in self.REFUSALS}
+        self._warned = set()
+        self.accepted = 0
+        self.watchdog_trips = 0
+        self.create_timer(1.0, self._publish_diagnostics)  # wall time, like diagnostic_updater
         self.paused = False
         self.published = 0
         self._last_publish_wall = -math.inf
@@ -209,54 +217,95 @@ class SimNode(Node):
         self.joint_index = {name: i for i, name in enumerate(model.joint_names)}
 
     # ------------------------------------------------------------------ commands
+    #: Kinds of refused (or clamped) commands, counted on the diagnostics topic.
+    REFUSALS = ("wrong_joint_count", "unknown_joint_names", "non_finite", "wrong_mode",
+                "out_of_order_stamp", "effort_clamped")
+
+    def _refuse(self, kind, detail):
+        """Count a bad command; log each kind once (then only on the diagnostics topic)."""
+        self.refused[kind] += 1
+        if kind not in self._warned:
+            self._warned.add(kind)
+            verb = "clamped" if kind == "effort_clamped" else "refused"
+            self.get_logger().warning(f"command {verb} ({kind}): {detail}; further ones are "
+                                      f"counted on '{common.DIAGNOSTICS_TOPIC}', not logged")
+
     def _on_command(self, msg):
         n_j = self.model.n_joints
         names = list(msg.joint_names)
-        if sorted(names) != sorted(self.model.joint_names) or len(names) != n_j:
-            self.get_logger().warning(f"command refused: joint names {names} do not match "
-                                      f"{list(self.model.joint_names)}",
-                                      throttle_duration_sec=5.0)
-            return
+        if len(names) != n_j:
+            return self._refuse("wrong_joint_count",
+                                f"{len(names)} joint names for {n_j} joints")
+        if sorted(names) != sorted(self.model.joint_names):
+            return self._refuse("unknown_joint_names",
+                                f"joint names {names} are not {list(self.model.joint_names)}")
+        want = JointCommand.MODE_EFFORT if self.cfg["command_mode"] == "effort" \
+            else JointCommand.MODE_POSITION
+        if msg.mode != want:
+            return self._refuse("wrong_mode", f"mode {msg.mode} while the simulator is in "
+                                              f"'{self.cfg['command_mode']}' mode")
         order = [self.joint_index[name] for name in names]
-        stamp = common.msg_to_time(msg.header.stamp)
-        if msg.mode == JointCommand.MODE_EFFORT and self.cfg["command_mode"] == "effort":
-            values = np.asarray(msg.effort, dtype=float)
-            if values.size != n_j or not np.all(np.isfinite(values)):
-                self.get_logger().warning("command refused: effort must hold one finite value "
-                                          "per joint", throttle_duration_sec=5.0)
-                return
-            effort = np.empty(n_j)
-            effort[order] = np.clip(values, -self.cfg["max_effort"], self.cfg["max_effort"])
-            self.effort = effort
-        elif msg.mode == JointCommand.MODE_POSITION and self.cfg["command_mode"] == "position":
+        if msg.mode == JointCommand.MODE_EFFORT:
+            arrays = [np.asarray(msg.effort, dtype=float)]
+        else:
             arrays = [np.asarray(a, dtype=float) for a in
                       (msg.position, msg.velocity, msg.acceleration)]
-            if any(a.size != n_j or not np.all(np.isfinite(a)) for a in arrays):
-                self.get_logger().warning("command refused: position mode needs finite "
-                                          "position, velocity and acceleration per joint",
-                                          throttle_duration_sec=5.0)
-                return
+        if any(a.size != n_j for a in arrays):
+            return self._refuse("wrong_joint_count", "value arrays must hold one value per "
+                                "joint (position mode: position, velocity and acceleration)")
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            return self._refuse("non_finite", "NaN or infinite values")
+        stamp = common.msg_to_time(msg.header.stamp)
+        if stamp < self.last_command_stamp - 1e-9:
+            return self._refuse("out_of_order_stamp", f"stamp {stamp:.3f} s is older than the "
+                                f"last accepted command ({self.last_command_stamp:.3f} s)")
+        if msg.mode == JointCommand.MODE_EFFORT:
+            limit = self.cfg["max_effort"]
+            values = arrays[0]
+            if np.any(np.abs(values) > limit):
+                self._refuse("effort_clamped", f"|effort| above max_effort = {limit:g} N m")
+            effort = np.empty(n_j)
+            effort[order] = np.clip(values, -limit, limit)
+            self.effort = effort
+        else:
             q, qd, qdd = (np.empty(n_j) for _ in range(3))
             q[order], qd[order], qdd[order] = arrays
             m = self.model
             self.shape_cmd = (m.shape_from_joint_positions(q), m.shape_from_joint_positions(qd),
                               m.shape_from_joint_positions(qdd))
-        else:
-            self.get_logger().warning(
-                f"command refused: mode {msg.mode} while the simulator is in "
-                f"'{self.cfg['command_mode']}' mode", throttle_duration_sec=5.0)
-            return
+        self.accepted += 1
         self.last_command_wall = time.monotonic()
         self.last_command_stamp = max(self.last_command_stamp, stamp)
         if self.watchdog_tripped:
             self.get_logger().info("commands resumed")
             self.watchdog_tripped = False
 
+    def _publish_diagnostics(self):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        st = DiagnosticStatus()
+        st.name = f"{self.get_name()}: commands"
+        st.hardware_id = "snake_glider_sim"
+        bad = sum(self.refused.values())
+        st.level = DiagnosticStatus.WARN if (bad or self.watchdog_tripped) else DiagnosticStatus.OK
+        st.message = ("watchdog: no commands, joints in the safe state" if self.watchdog_tripped
+                      else f"{bad} commands refused or clamped" if bad else "ok")
+        values = {"accepted": self.accepted, **self.refused,
+                  "watchdog_trips": self.watchdog_trips,
+                  "status": {0: "running", 1: "diverged", 2: "paused", 3: "failed"}[self.status],
+                  "sim_time_s": f"{self.t:.3f}", "published_states": self.published}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = common.time_to_msg(self.t)
+        arr.status = [st]
+        self.diag_pub.publish(arr)
+
     def _watchdog(self):
         if self.last_command_wall is None:
             return
         if time.monotonic() - self.last_command_wall > self.cfg["command_timeout_s"]:
             if not self.watchdog_tripped:
+                self.watchdog_trips += 1
                 self.get_logger().warning(
                     f"no command for {self.cfg['command_timeout_s']:g} s: "
                     + ("joint torques set to zero (limp joints)"
