@@ -1,0 +1,296 @@
+"""Fault injection over real processes (each test its own ROS_DOMAIN_ID): bad commands, bad
+parameters, divergence, a killed controller, killed recorders, network exposure."""
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from ros_helpers import (REPO, Monitor, new_domain, published_count, ros_env, start, stamp,
+                         stop)
+
+pytestmark = pytest.mark.ros
+
+
+def _executor(mon):
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=mon.context)
+    ex.add_node(mon.node)
+    return ex
+
+
+def _spin_for(mon, seconds):
+    ex = _executor(mon)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        ex.spin_once(timeout_sec=0.02)
+    ex.remove_node(mon.node)
+
+
+def _call(mon, srv_type, name, request, timeout=30):
+    client = mon.node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=timeout), name
+    future = client.call_async(request)
+    ex = _executor(mon)
+    ex.spin_until_future_complete(future, timeout_sec=timeout)
+    ex.remove_node(mon.node)
+    mon.node.destroy_client(client)
+    assert future.done(), f"{name} did not answer"
+    return future.result()
+
+
+def test_bad_commands_are_refused_counted_and_logged_once(tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from snake_glider_msgs.msg import JointCommand
+
+    domain = new_domain()
+    log = tmp_path / "sim.log"
+    sim = start("snake_glider_sim", "sim", {"initial_condition": "fixed_point",
+                                            "wait_for_command": "false", "max_effort": 0.01},
+                domain, log)
+    mon = Monitor(domain)
+    diags = []
+    mon.node.create_subscription(DiagnosticArray, "diagnostics", diags.append, 10)
+    pub = mon.node.create_publisher(JointCommand, "joint_command", 10)
+    try:
+        assert mon.spin_until(lambda m: stamp(m) > 0.1, 30)
+        while pub.get_subscription_count() < 1:
+            _spin_for(mon, 0.1)
+
+        def cmd(names=("joint_1", "joint_2"), effort=(0.0, 0.0), mode=0, t=1.0, **kw):
+            c = JointCommand(mode=mode, joint_names=list(names), effort=list(effort), **kw)
+            c.header.stamp.sec, c.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+            return c
+
+        good = cmd(t=5.0)
+        bad = {
+            "wrong_joint_count": cmd(names=("joint_1",), effort=(0.0,)),
+            "unknown_joint_names": cmd(names=("joint_1", "tail")),
+            "non_finite": cmd(effort=(float("nan"), 0.0)),
+            "wrong_mode": cmd(mode=1, position=[0.0, 0.0], velocity=[0.0, 0.0],
+                              acceleration=[0.0, 0.0]),
+            "out_of_order_stamp": cmd(t=1.0),
+            "effort_clamped": cmd(effort=(1.0, -1.0), t=6.0),
+        }
+        pub.publish(good)
+        _spin_for(mon, 0.3)
+        for _ in range(5):
+            for kind, msg in bad.items():
+                if kind == "non_finite":
+                    msg.effort = [float("inf") if _ % 2 else float("nan"), 0.0]
+                pub.publish(msg)
+                _spin_for(mon, 0.03)  # (a burst would overflow the DDS queue, not our count)
+        n_before = len(mon.states)
+        _spin_for(mon, 2.5)
+        assert len(mon.states) > n_before + 50  # still publishing at its rate
+        for m in mon.states:  # never a non-finite number in the state
+            values = list(m.euler) + list(m.joint_effort) + list(m.shape_angle) + \
+                [m.head_velocity.x, m.head_velocity.y, m.head_velocity.z]
+            assert all(math.isfinite(v) for v in values)
+        # The clamped command was applied at the limit (before the watchdog zeroed it).
+        assert max(abs(e) for m in mon.states for e in m.joint_effort) == pytest.approx(0.01)
+        counts = {kv.key: kv.value for kv in diags[-1].status[0].values}
+        for kind in bad:
+            assert int(counts[kind]) >= 5, (kind, counts)
+        assert int(counts["accepted"]) >= 1
+        assert diags[-1].status[0].level == b"\x01"  # WARN (level is a byte)
+    finally:
+        mon.close()
+        assert stop(sim) == 0
+    text = log.read_text()
+    for kind in bad:
+        assert text.count(f"({kind})") == 1, kind  # logged once per kind, not flooding
+
+
+@pytest.mark.parametrize("param, message", [
+    ("n_links:=1", "n_links must be an integer >= 2"),
+    ("rate_hz:=-5.0", "rate_hz must be a positive number"),
+    ("real_time_factor:=-0.5", "real_time_factor must be >= 0"),
+    ("coefficient_file:=/nonexistent/table.csv", "file not found"),
+    ("n_links:=abc", "expecting type 'INTEGER'"),
+])
+def test_bad_startup_parameters_exit_with_one_line_error(param, message):
+    r = subprocess.run([sys.executable, "-m", "snake_glider_sim.ros2_run", "run",
+                        "snake_glider_sim", "sim", "--ros-args", "-p", param],
+                       capture_output=True, text=True, env=ros_env(new_domain()), timeout=60,
+                       cwd=REPO)
+    assert r.returncode == 2
+    err = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], r.stderr
+
+
+def test_runtime_parameter_change_rejected_keeps_old_value(tmp_path):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+
+    domain = new_domain()
+    sim = start("snake_glider_sim", "sim", {}, domain, tmp_path / "sim.log")
+    mon = Monitor(domain)
+    try:
+        bad = Parameter(name="real_time_factor",
+                        value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                             double_value=-2.0))
+        r = _call(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[bad]))
+        assert not r.results[0].successful and "real_time_factor" in r.results[0].reason
+        g = _call(mon, GetParameters, "/sim/get_parameters",
+                  GetParameters.Request(names=["real_time_factor"]))
+        assert g.values[0].double_value == 1.0
+        ok = Parameter(name="real_time_factor",
+                       value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.0))
+        r = _call(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[ok]))
+        assert r.results[0].successful
+    finally:
+        mon.close()
+        assert stop(sim) == 0
+
+
+@pytest.mark.parametrize("on_divergence", ["freeze", "reset"])
+def test_divergence_is_reported_and_sim_keeps_publishing(tmp_path, on_divergence):
+    from rosgraph_msgs.msg import Clock
+    from std_srvs.srv import Trigger
+
+    domain = new_domain()
+    sim = start("snake_glider_sim", "sim", {"wait_for_command": "false", "real_time_factor": 4.0,
+                                            "on_divergence": on_divergence}, domain,
+                tmp_path / "sim.log")
+    mon = Monitor(domain)
+    clocks = []
+    mon.node.create_subscription(Clock, "/clock", clocks.append, 100)
+    try:
+        if on_divergence == "freeze":
+            assert mon.spin_until(lambda m: m.status == 1, 60), "never diverged"
+            frozen = mon.states[-1]
+            n, c = len(mon.states), len(clocks)
+            _spin_for(mon, 1.0)
+            later = mon.states[-1]
+            assert len(mon.states) - n > 100 and len(clocks) - c > 100  # 4 x 100 Hz
+            assert later.status == 1 and list(later.euler) == list(frozen.euler)
+            assert stamp(later) > stamp(frozen)  # /clock and stamps go on
+            assert _call(mon, Trigger, "pause", Trigger.Request()).success  # services answer
+        else:
+            assert mon.spin_until(lambda m: stamp(m) > 0.3, 60)
+            # Topples, then starts again from the initial condition (stamps back to 0).
+            assert mon.spin_until(lambda m: any(stamp(a) > stamp(b) + 0.2 for a, b in
+                                                zip(mon.states[-60:-1], mon.states[-59:])), 60)
+            assert all(m.status == 0 for m in mon.states)
+    finally:
+        mon.close()
+        assert stop(sim) == 0
+    assert "chain toppled" in (tmp_path / "sim.log").read_text()
+
+
+def test_killed_controller_watchdog_then_new_controller_takes_over(tmp_path):
+    from snake_glider_msgs.srv import Reset
+
+    domain = new_domain()
+    log = tmp_path / "sim.log"
+    sim = start("snake_glider_sim", "sim", {"initial_condition": "fixed_point",
+                                            "command_timeout_s": 0.3}, domain, log)
+    lqr = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr1.log")
+    mon = Monitor(domain)
+    lqr2 = None
+    try:
+        assert mon.spin_until(lambda m: stamp(m) > 1.0, 60)
+        lqr.send_signal(signal.SIGKILL)
+        lqr.wait()
+        t_kill = time.monotonic()
+        assert mon.spin_until(lambda m: all(e == 0.0 for e in m.joint_effort), 5)
+        assert time.monotonic() - t_kill < 0.3 + 0.5  # within the timeout (+ one tick)
+        assert "no command for 0.3 s" in log.read_text()
+        lqr2 = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr2.log")
+        time.sleep(2.0)
+        r = _call(mon, Reset, "reset", Reset.Request(to_fixed_point=True))
+        assert r.success
+        mon.states.clear()
+        assert mon.spin_until(lambda m: stamp(m) > 3.0, 60)
+        late = mon.states[-1]
+        assert late.status == 0 and max(abs(v) for v in late.euler[:2]) < math.radians(5)
+        assert any(abs(e) > 0 for m in mon.states for e in m.joint_effort)  # commanded again
+    finally:
+        mon.close()
+        if lqr2 is not None:
+            stop(lqr2)
+        assert stop(sim) == 0
+
+
+def _count_states_front_to_back(path):
+    from snake_glider_sim.nodes.replay import ReplayError, _read_states
+
+    try:
+        states, warning = _read_states(str(path))
+    except ReplayError:
+        return 0, None
+    return len(states), warning
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGKILL"])
+def test_recorder_signals(tmp_path, sig):
+    from mcap.reader import make_reader
+
+    domain = new_domain()
+    out = tmp_path / "rec.mcap"
+    rec = start("snake_glider_sim", "record", {"output": str(out), "chunk_size": 16384},
+                domain, tmp_path / "rec.log")
+    time.sleep(2.0)
+    sim = start("snake_glider_sim", "sim", {"initial_condition": "fixed_point",
+                                            "wait_for_command": "false",
+                                            "min_subscribers": 2}, domain, tmp_path / "sim.log")
+    mon = Monitor(domain)
+    try:
+        assert mon.spin_until(lambda m: stamp(m) > 2.0, 60)
+        n_seen = len(mon.states)
+        rec.send_signal(getattr(signal, sig))
+        rec.wait(timeout=20)
+    finally:
+        mon.close()
+        stop(sim)
+    n_file, warning = _count_states_front_to_back(out)
+    if sig == "SIGKILL":
+        # Every completed chunk survives; at most one chunk (16 KiB here) of messages is
+        # lost, i.e. chunk_size / (state + joint_states + clock bytes per period) periods.
+        assert warning is not None or n_file >= n_seen
+        assert n_file >= n_seen - 16384 // 1000 - 5, (n_file, n_seen)
+    else:
+        assert rec.returncode == 0
+        with open(out, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+        assert summary is not None and summary.statistics is not None  # finished file
+        assert warning is None and n_file >= n_seen - 2
+
+
+def test_network_exposure_localhost_only(tmp_path):
+    """DDS discovery is limited to localhost and the Rerun server binds 127.0.0.1."""
+    domain = new_domain()
+    sim = start("snake_glider_sim", "sim", {}, domain, tmp_path / "sim.log")
+    try:
+        time.sleep(3.0)
+        env = open(f"/proc/{sim.pid}/environ", "rb").read().split(b"\0")
+        assert b"ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in env
+    finally:
+        stop(sim)
+    example = os.path.join(REPO, "bags", "example", "lqr_n3_3s.mcap")
+    srv = subprocess.Popen([sys.executable, "-m", "snake_glider_sim.ros2_run", "run",
+                            "snake_glider_sim", "replay", example, "--serve", "--output",
+                            str(tmp_path / "serve.rrd")], env=ros_env(0), cwd=REPO,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        listening = ""
+        for _ in range(60):
+            time.sleep(0.5)
+            listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
+            if ":9090" in listening and ":9876" in listening:
+                break
+        ports = [line.split()[3] for line in listening.splitlines()
+                 if line.split()[3].endswith((":9090", ":9876"))]
+        assert sorted(ports) == ["127.0.0.1:9090", "127.0.0.1:9876"], listening
+    finally:
+        srv.send_signal(signal.SIGINT)
+        try:
+            srv.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            srv.kill()
