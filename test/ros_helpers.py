@@ -19,6 +19,8 @@ def ros_env(domain):
     # (rclpy in the test process may leave odd entries in os.environ; pass only valid names)
     env = {k: v for k, v in os.environ.items() if "=" not in k and k}
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTDDS_DEFAULT_PROFILES_FILE=os.path.join(
+                   REPO, "snake_glider_sim", "data", "fastdds_localhost.xml"),
                ROS_LOG_DIR=os.path.join(REPO, "build", "ros_log"), RERUN_ANALYTICS="0")
     return env
 
@@ -53,7 +55,9 @@ class Monitor:
     """An in-test rclpy node that keeps the latest ChainState (and all of them)."""
 
     def __init__(self, domain):
-        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                          FASTDDS_DEFAULT_PROFILES_FILE=ros_env(domain)[
+                              "FASTDDS_DEFAULT_PROFILES_FILE"])
         import rclpy
         from rclpy.context import Context
         from rclpy.node import Node

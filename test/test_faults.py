@@ -271,6 +271,13 @@ def test_network_exposure_localhost_only(tmp_path):
         time.sleep(3.0)
         env = open(f"/proc/{sim.pid}/environ", "rb").read().split(b"\0")
         assert b"ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in env
+        # The RTPS locators (ports 7400 + 250 * domain + ...) are bound to loopback only.
+        sockets = subprocess.run(["ss", "-uanpH"], capture_output=True, text=True).stdout
+        base = 7400 + 250 * domain
+        rtps = [line.split()[3] for line in sockets.splitlines()
+                if f"pid={sim.pid}," in line
+                and base <= int(line.split()[3].rsplit(":", 1)[1]) < base + 250]
+        assert rtps and all(addr.startswith("127.0.0.1:") for addr in rtps), rtps
     finally:
         stop(sim)
     example = os.path.join(REPO, "bags", "example", "lqr_n3_3s.mcap")

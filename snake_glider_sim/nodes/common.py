@@ -13,6 +13,10 @@ import numpy as np
 # The wheels' ament index lives in the venv prefix; ament_index_python raises without it.
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# Fast DDS transports on the loopback interface (and shared memory) only.
+FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                               "data", "fastdds_localhost.xml")
+os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)
 
 #: Topic and service names (relative, so a namespace or remapping moves them all).
 STATE_TOPIC = "state"

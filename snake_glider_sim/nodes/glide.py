@@ -43,6 +43,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else os.getpid() % 200 + 1)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", common.FASTDDS_PROFILE)
     env.setdefault("ROS_LOG_DIR", os.path.abspath(os.path.join("build", "ros_log")))
     mode = "position" if controller == "kinematic_gait" else "effort"
     sim_params = {
