@@ -63,6 +63,13 @@ def _skew_batch(a):
     return s
 
 
+def _cross(a, b):
+    """a x b over the last axis (broadcasting); numpy.cross is several times slower here."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def body_from_inertial(phi, psi, chi):
     """Direction-cosine matrix C = Rx(phi) Ry(psi) Rz(chi) (inertial -> body components)."""
     cf, sf = np.cos(phi), np.sin(phi)
@@ -95,9 +102,25 @@ def euler_from_matrix(R_inertial_from_body):
 
 def quaternion_from_matrix(R):
     """Unit quaternion (x, y, z, w) of a rotation matrix (ROS order), w >= 0."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(R).as_quat()
+    # Shepperd's method: branch on the largest of w, x, y, z for accuracy.
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > max(R[0, 0], R[1, 1], R[2, 2]):
+        w = 0.5 * np.sqrt(1.0 + tr)
+        q = np.array([(R[2, 1] - R[1, 2]), (R[0, 2] - R[2, 0]), (R[1, 0] - R[0, 1]), 0.0]) / (4 * w)
+        q[3] = w
+    elif R[0, 0] >= R[1, 1] and R[0, 0] >= R[2, 2]:
+        x = 0.5 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = np.array([0.0, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0], R[2, 1] - R[1, 2]]) / (4 * x)
+        q[0] = x
+    elif R[1, 1] >= R[2, 2]:
+        y = 0.5 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+        q = np.array([R[0, 1] + R[1, 0], 0.0, R[1, 2] + R[2, 1], R[0, 2] - R[2, 0]]) / (4 * y)
+        q[1] = y
+    else:
+        z = 0.5 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+        q = np.array([R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 0.0, R[1, 0] - R[0, 1]]) / (4 * z)
+        q[2] = z
+    q /= np.linalg.norm(q)
     return q if q[3] >= 0 else -q
 
 
@@ -325,15 +348,15 @@ class ChainModel:
 
         # Velocities.
         Gdot = (W * theta_dot[None, :]) @ c[1:]          # body-frame rate of link centres
-        vG = v[None, :] + np.cross(omega, G) + Gdot       # link-centre velocity (body comps)
+        vG = v[None, :] + _cross(omega, G) + Gdot       # link-centre velocity (body comps)
         wj = omega[None, :] + thd[:, None] * _Z[None, :]  # link angular velocities
 
         # Velocity-product (quadratic) parts of the accelerations.
         centripetal = -(W * (theta_dot ** 2)[None, :]) @ e[1:]
-        acc_vp = np.cross(omega, Gdot) + centripetal + np.cross(omega, vG)
-        alpha_vp = np.cross(omega[None, :], thd[:, None] * _Z[None, :])
+        acc_vp = _cross(omega, Gdot) + centripetal + _cross(omega, vG)
+        alpha_vp = _cross(omega[None, :], thd[:, None] * _Z[None, :])
         Iw = np.einsum("jab,jb->ja", I_links, wj)
-        gyro = np.cross(wj, Iw)
+        gyro = _cross(wj, Iw)
 
         # Gravity in body components: C @ (0, 0, -g).
         g = self.params.gravity
@@ -354,7 +377,7 @@ class ChainModel:
         p = self.params
         eta = self.strip_offsets
         # Strip velocity: v_G + omega_j x (eta e_j).
-        U = vG[:, None, :] + eta[None, :, None] * np.cross(wj, e)[:, None, :]
+        U = vG[:, None, :] + eta[None, :, None] * _cross(wj, e)[:, None, :]
         u_c = np.einsum("jka,ja->jk", U, c)
         u_b = U[:, :, 2]
         speed_perp = np.sqrt(u_c * u_c + u_b * u_b)
@@ -373,7 +396,7 @@ class ChainModel:
         """Aerodynamic force and moment (about the link centre) on each link, body frame."""
         F = self._strip_forces(e, c, vG, wj)
         F_link = F.sum(axis=1)
-        T_link = np.cross(e, np.einsum("k,jka->ja", self.strip_offsets, F))
+        T_link = _cross(e, np.einsum("k,jka->ja", self.strip_offsets, F))
         return F_link, T_link
 
     # ------------------------------------------------------------------ equations of motion
@@ -489,7 +512,7 @@ class ChainModel:
         th, e, c, joints, G = self.shape_geometry(theta)
         thd = np.concatenate(([0.0], theta_dot))
         Gdot = (self._W * theta_dot[None, :]) @ c[1:]
-        vG = v[None, :] + np.cross(omega, G) + Gdot
+        vG = v[None, :] + _cross(omega, G) + Gdot
         wj = omega[None, :] + thd[:, None] * _Z[None, :]
         # Per-link angle of attack and sweep at the link centre.
         u_c = np.einsum("ja,ja->j", vG, c)
@@ -539,6 +562,6 @@ def velocity_aligned_angles(R_inertial_from_body, com_velocity):
         x = R_inertial_from_body[:, 0]
     else:
         x = x / norm
-    y = np.cross(z, x)
+    y = _cross(z, x)
     return euler_from_matrix(np.column_stack([x, y, z]))
 
