@@ -301,3 +301,33 @@ def test_network_exposure_localhost_only(tmp_path):
             srv.wait(timeout=20)
         except subprocess.TimeoutExpired:
             srv.kill()
+
+
+def test_load_1khz_as_fast_as_possible_records_everything(tmp_path):
+    """Short version of benchmarks/soak.py: 1 kHz of sim time, no real-time pacing."""
+    from mcap.reader import make_reader
+
+    domain = new_domain()
+    out = tmp_path / "load.mcap"
+    rec = start("snake_glider_sim", "record", {"output": str(out)}, domain, tmp_path / "rec.log")
+    time.sleep(2.0)
+    sim_log = tmp_path / "sim.log"
+    sim = start("snake_glider_sim", "sim", {"rate_hz": 1000.0, "real_time_factor": 0.0,
+                                            "initial_condition": "fixed_point",
+                                            "wait_for_command": "false", "min_subscribers": 1,
+                                            "end_time_s": 4.0}, domain, sim_log)
+    t0 = time.monotonic()
+    while "run complete" not in sim_log.read_text() and time.monotonic() - t0 < 300:
+        time.sleep(0.5)
+    time.sleep(1.0)
+    assert stop(sim) == 0
+    assert stop(rec) == 0
+    published = published_count(sim_log)
+    assert published == 4000  # 4000 periods of 1 ms (stamps 0.001 .. 4.000 s)
+    with open(out, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        ids = {c.topic: cid for cid, c in summary.channels.items()}
+        assert summary.statistics.channel_message_counts[ids["/state"]] == published
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}["snake_glider_run"]
+    assert meta["dropped_states"] == "0"
