@@ -29,6 +29,23 @@ def time_derivatives(n, repeats=3, calls=2000):
     return best * 1e6
 
 
+def time_batch(n, batch=361, repeats=3, calls=20):
+    from snake_glider_sim.model.batch import _rhs
+
+    model = ChainModel(n)
+    X = np.tile(model.fixed_point().state if n in (3, 4) else model.make_state(
+        velocity=(3.0, 5.0, -2.5)), (batch, 1))
+    X[:, 3:5] += np.linspace(-0.3, 0.3, batch)[:, None]
+    T = np.zeros((batch, n - 1))
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            _rhs(model, X, T)
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return best * 1e6 / batch
+
+
 def time_trajectory(repeats=3):
     model = ChainModel(3)
     ctrl = lqr_controller(model)
@@ -48,7 +65,10 @@ def main():
     print("| what | figure |")
     print("| --- | --- |")
     for n in (3, 4, 20):
-        print(f"| derivatives, n = {n} | {time_derivatives(n):.1f} us/call |")
+        single = time_derivatives(n)
+        batched = time_batch(n)
+        print(f"| derivatives, n = {n} | {single:.1f} us/call; batched (361 states, "
+              f"snake_glider_sim.model.batch): {batched:.1f} us/state, {single / batched:.1f}x |")
     sec, nfev = time_trajectory()
     print(f"| 15 s LQR trajectory, n = 3 (RK45, rtol 1e-6) | {sec:.2f} s ({nfev} rhs calls) |")
 
