@@ -334,7 +334,7 @@ class SimNode(Node):
         self._watchdog()
         if self.paused or self.status != ChainState.STATUS_RUNNING:
             if self.status != ChainState.STATUS_RUNNING:
-                self.t += 1.0 / self.cfg["rate_hz"]  # the clock goes on, the state is frozen
+                self.t = self._next_time(1.0 / self.cfg["rate_hz"])  # clock on, state frozen
             self.publish()
             return
         waiting = (self.cfg["wait_for_command"] and self.last_command_wall is None) or \
@@ -347,6 +347,11 @@ class SimNode(Node):
             return
         self.advance(1)
         self.publish()
+
+    def _next_time(self, period):
+        """t + period on the grid of periods (repeated addition would drift: 600000 additions
+        of 1 ms miss 600 s by ~1e-8 s)."""
+        return round(self.t / period + 1.0) * period
 
     def advance(self, periods):
         period = 1.0 / self.cfg["rate_hz"]
@@ -369,7 +374,7 @@ class SimNode(Node):
                                             "(non-finite state); state frozen")
                     return
             self.x = x
-            self.t += period
+            self.t = self._next_time(period)
             self.steps += 1
             if abs(x[3]) >= limit or abs(x[4]) >= limit:
                 self.get_logger().warning(
