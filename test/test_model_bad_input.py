@@ -82,3 +82,15 @@ def test_simulate_exclusive_modes():
     with pytest.raises(ModelInputError, match="either a controller"):
         simulate(model, model.fixed_point().state, 1.0, controller=lambda t, x: np.zeros(2),
                  gait=TravellingWaveGait(3))
+
+
+def test_parameters_from_yaml_with_swapped_table(tmp_path):
+    (tmp_path / "table.csv").write_text("aoa_deg,cl,cd\n-10,0.0,1.0\n0,0.5,0.5\n60,1.0,1.5\n")
+    (tmp_path / "p.yaml").write_text("total_mass: 0.05\nn_strips: 4\ncoefficient_table: table.csv\n")
+    p = Parameters.from_yaml(str(tmp_path / "p.yaml"))
+    assert p.total_mass == 0.05 and p.n_strips == 4
+    assert p.coefficient_table.coefficients_deg(0.0) == pytest.approx((0.5, 0.5))
+    model = ChainModel(3, p)
+    assert model.link_mass == pytest.approx(0.05 / 3)
+    with pytest.raises(ModelInputError, match="parameter file not found"):
+        Parameters.from_yaml(str(tmp_path / "missing.yaml"))
