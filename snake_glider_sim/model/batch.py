@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .chain import _Z, _cross
+from .chain import _Z, _cross, blade_element_forces
 from .errors import ModelInputError
 
 
@@ -78,13 +78,7 @@ def _rhs(model, X, T):
         U = vG[:, :, None, :] + eta[None, None, :, None] * _cross(wj, e)[:, :, None, :]
         u_c = np.einsum("bjka,bja->bjk", U, c)
         u_b = U[..., 2]
-        speed = np.sqrt(u_c * u_c + u_b * u_b)
-        alpha = np.arctan2(-u_b, np.abs(u_c))
-        cl, cd = p.coefficient_table.coefficients_rad(alpha)
-        sign = np.where(u_c >= 0.0, 1.0, -1.0)
-        k = 0.5 * p.air_density * p.chord * model.strip_width * speed
-        F_c = k * (-sign * cl * u_b - cd * u_c)
-        F_b = k * (cl * np.abs(u_c) - cd * u_b)
+        F_c, F_b = blade_element_forces(p, model.strip_width, u_c, u_b)
         F = F_c[..., None] * c[:, :, None, :]
         F[..., 2] += F_b
         force = force + F.sum(axis=2)

@@ -70,6 +70,24 @@ def _cross(a, b):
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+def blade_element_forces(params, strip_width, u_c, u_b):
+    """Force on strips of width ``strip_width`` (m) along the chord (F_c) and the plane normal
+    (F_b), N, from the strip velocities along the chord (u_c) and the normal (u_b), m/s.
+
+    Section 2.1: only the span-normal velocity makes force (sweep theory, eq. 1); the angle of
+    attack is folded for flow from either side of the chord (mirror-symmetric section); drag
+    opposes the span-normal velocity, lift is normal to it, turned to the dorsal side.
+    Works on arrays of any (equal) shape.
+    """
+    speed_perp = np.sqrt(u_c * u_c + u_b * u_b)
+    alpha = np.arctan2(-u_b, np.abs(u_c))
+    cl, cd = params.coefficient_table.coefficients_rad(alpha)
+    sign = np.where(u_c >= 0.0, 1.0, -1.0)
+    # q / |U_perp| with q = 0.5 rho |U_perp|^2 chord ds.
+    k = 0.5 * params.air_density * params.chord * strip_width * speed_perp
+    return k * (-sign * cl * u_b - cd * u_c), k * (cl * np.abs(u_c) - cd * u_b)
+
+
 def body_from_inertial(phi, psi, chi):
     """Direction-cosine matrix C = Rx(phi) Ry(psi) Rz(chi) (inertial -> body components)."""
     cf, sf = np.cos(phi), np.sin(phi)
@@ -380,14 +398,7 @@ class ChainModel:
         U = vG[:, None, :] + eta[None, :, None] * _cross(wj, e)[:, None, :]
         u_c = np.einsum("jka,ja->jk", U, c)
         u_b = U[:, :, 2]
-        speed_perp = np.sqrt(u_c * u_c + u_b * u_b)
-        alpha = np.arctan2(-u_b, np.abs(u_c))
-        cl, cd = p.coefficient_table.coefficients_rad(alpha)
-        sign = np.where(u_c >= 0.0, 1.0, -1.0)
-        # q / |U_perp| with q = 0.5 rho |U_perp|^2 chord ds (sweep theory, eq. 1).
-        k = 0.5 * p.air_density * p.chord * self.strip_width * speed_perp
-        F_c = k * (-sign * cl * u_b - cd * u_c)
-        F_b = k * (cl * np.abs(u_c) - cd * u_b)
+        F_c, F_b = blade_element_forces(p, self.strip_width, u_c, u_b)
         F = F_c[:, :, None] * c[:, None, :]
         F[:, :, 2] += F_b
         return F
