@@ -185,6 +185,7 @@ def test_divergence_is_reported_and_sim_keeps_publishing(tmp_path, on_divergence
 
 
 def test_killed_controller_watchdog_then_new_controller_takes_over(tmp_path):
+    from snake_glider_msgs.msg import JointCommand
     from snake_glider_msgs.srv import Reset
 
     domain = new_domain()
@@ -202,8 +203,12 @@ def test_killed_controller_watchdog_then_new_controller_takes_over(tmp_path):
         assert mon.spin_until(lambda m: all(e == 0.0 for e in m.joint_effort), 5)
         assert time.monotonic() - t_kill < 0.3 + 0.5  # within the timeout (+ one tick)
         assert "no command for 0.3 s" in log.read_text()
+        commands = []
+        mon.node.create_subscription(JointCommand, "joint_command", commands.append, 100)
         lqr2 = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr2.log")
-        time.sleep(2.0)
+        # Wait for the new controller's first command, not a fixed time: its start-up (imports,
+        # fixed point, LQR gains) takes several seconds on a loaded 2-core machine.
+        assert mon.spin_until(lambda m: len(commands) > 0, 90), "second controller never commanded"
         r = _call(mon, Reset, "reset", Reset.Request(to_fixed_point=True))
         assert r.success
         mon.states.clear()
@@ -268,15 +273,21 @@ def test_network_exposure_localhost_only(tmp_path):
     domain = new_domain()
     sim = start("snake_glider_sim", "sim", {}, domain, tmp_path / "sim.log")
     try:
-        time.sleep(3.0)
+        # The RTPS locators (ports 7400 + 250 * domain + ...) are bound to loopback only.
+        # Polled: the node binds them only once its (slow, on 2 cores) start-up is done.
+        base = 7400 + 250 * domain
+        rtps = []
+        for _ in range(120):
+            time.sleep(0.5)
+            sockets = subprocess.run(["ss", "-uanpH"], capture_output=True, text=True).stdout
+            rtps = [line.split()[3] for line in sockets.splitlines()
+                    if f"pid={sim.pid}," in line
+                    and base <= int(line.split()[3].rsplit(":", 1)[1]) < base + 250]
+            if len(rtps) >= 2 and "real-time factor" in (tmp_path / "sim.log").read_text():
+                break
+        # Read after start-up: right after fork the environment is not the exec'd one yet.
         env = open(f"/proc/{sim.pid}/environ", "rb").read().split(b"\0")
         assert b"ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in env
-        # The RTPS locators (ports 7400 + 250 * domain + ...) are bound to loopback only.
-        sockets = subprocess.run(["ss", "-uanpH"], capture_output=True, text=True).stdout
-        base = 7400 + 250 * domain
-        rtps = [line.split()[3] for line in sockets.splitlines()
-                if f"pid={sim.pid}," in line
-                and base <= int(line.split()[3].rsplit(":", 1)[1]) < base + 250]
         assert rtps and all(addr.startswith("127.0.0.1:") for addr in rtps), rtps
     finally:
         stop(sim)
