@@ -21,9 +21,12 @@ setup: $(STAMP)
 MSG_FILES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
 MSG_STAMP := $(VENV)/.msgs-stamp
 
-$(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP)
+$(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP) snake_glider_sim/model/fast.py
 	$(PY) -m pip install -q --no-deps -e .
 	$(PY) -m snake_glider_sim.ament_layout $(CURDIR)/$(VENV)
+	# Compile the model's kernels once into Numba's on-disk cache, so that nodes and test
+	# processes started together do not each compile them.
+	$(PY) -m snake_glider_sim.model.fast
 	touch $(STAMP)
 
 $(VENV)/.reqs-stamp: requirements.txt
@@ -48,7 +51,12 @@ glide: setup
 test: setup
 	$(PY) -m pytest -q test
 
-bench: setup
+BENCH_STAMP := $(VENV)/.bench-stamp
+$(BENCH_STAMP): requirements-bench.txt $(STAMP)
+	$(PY) -m pip install -q -r requirements-bench.txt
+	touch $@
+
+bench: $(BENCH_STAMP)
 	$(PY) benchmarks/bench_model.py
 
 # Regenerate the small committed example recording (bags/example/).

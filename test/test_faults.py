@@ -67,15 +67,16 @@ def test_bad_commands_are_refused_counted_and_logged_once(tmp_path):
             c.header.stamp.sec, c.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
             return c
 
-        good = cmd(t=5.0)
+        now = stamp(mon.states[-1])  # stamps as a controller would: a state's time
+        good = cmd(t=now)
         bad = {
             "wrong_joint_count": cmd(names=("joint_1",), effort=(0.0,)),
             "unknown_joint_names": cmd(names=("joint_1", "tail")),
             "non_finite": cmd(effort=(float("nan"), 0.0)),
             "wrong_mode": cmd(mode=1, position=[0.0, 0.0], velocity=[0.0, 0.0],
                               acceleration=[0.0, 0.0]),
-            "out_of_order_stamp": cmd(t=1.0),
-            "effort_clamped": cmd(effort=(1.0, -1.0), t=6.0),
+            "out_of_order_stamp": cmd(t=now / 2),
+            "effort_clamped": cmd(effort=(1.0, -1.0), t=now),
         }
         pub.publish(good)
         _spin_for(mon, 0.3)

@@ -52,6 +52,9 @@ from .errors import ModelInputError
 from .parameters import Parameters
 
 _Z = np.array([0.0, 0.0, 1.0])
+#: Implementations of the right-hand side: "fast" (compiled, :mod:`.fast`) and "reference"
+#: (the NumPy code in this module, the readable statement and the tests' oracle).
+BACKENDS = ("fast", "reference")
 
 
 def _skew_batch(a):
@@ -196,9 +199,16 @@ class ChainModel:
         Physical parameters (defaults: :class:`Parameters`).
     aerodynamics : bool
         False gives the vacuum case (gravity only).
+    backend : {"fast", "reference"}
+        Which implementation of the right-hand side ``derivatives`` uses: the compiled one
+        (:mod:`snake_glider_sim.model.fast`, default) or the NumPy reference in this module.
+        They agree to round-off (tested).
     """
 
-    def __init__(self, n_links, params=None, aerodynamics=True):
+    def __init__(self, n_links, params=None, aerodynamics=True, backend="fast"):
+        if backend not in BACKENDS:
+            raise ModelInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        self.backend = backend
         if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)):
             raise ModelInputError(f"n_links must be an integer >= 2, got {n_links!r}")
         if n_links < 2:
@@ -427,7 +437,24 @@ class ChainModel:
         tau = self.check_torque(tau)
         return self._derivatives(x, tau)
 
+    @property
+    def _plant(self):
+        """The constants packed for the compiled kernels (built on first use)."""
+        plant = self.__dict__.get("_plant_cache")
+        if plant is None:
+            from .fast import plant_constants
+
+            plant = self.__dict__["_plant_cache"] = plant_constants(self)
+        return plant
+
     def _derivatives(self, x, tau):
+        if self.backend == "fast":
+            from .fast import rhs_torque
+
+            return rhs_torque(self._plant, x, tau)
+        return self._derivatives_reference(x, tau)
+
+    def _derivatives_reference(self, x, tau):
         s = self.slices
         phi, psi, _ = x[s["euler"]]
         M, f = self._terms(phi, psi, x[s["velocity"]], x[s["omega"]], x[s["theta"]],
@@ -456,6 +483,13 @@ class ChainModel:
         return self._derivatives_prescribed(x, theta_ddot)
 
     def _derivatives_prescribed(self, x, theta_ddot):
+        if self.backend == "fast":
+            from .fast import rhs_prescribed
+
+            return rhs_prescribed(self._plant, x, theta_ddot)
+        return self._derivatives_prescribed_reference(x, theta_ddot)
+
+    def _derivatives_prescribed_reference(self, x, theta_ddot):
         s = self.slices
         phi, psi, _ = x[s["euler"]]
         M, f = self._terms(phi, psi, x[s["velocity"]], x[s["omega"]], x[s["theta"]],

@@ -50,9 +50,175 @@ def initial_state(model, fixed_point, phi_i_deg=0.0, psi_i_deg=0.0, velocity_dev
     return model.check_state(x, "initial state")
 
 
+#: Choices of :func:`simulate`'s ``integrator``.
+INTEGRATORS = ("auto", "compiled", "scipy")
+
+
+def _sample_times(t_final, output_dt):
+    t_eval = np.arange(0.0, t_final, output_dt)
+    return np.append(t_eval, t_final) if t_eval[-1] < t_final else t_eval
+
+
+def _check_run(t_final, output_dt, rtol, atol, divergence_deg):
+    for name, value in (("t_final", t_final), ("output_dt", output_dt), ("rtol", rtol),
+                        ("atol", atol), ("divergence_deg", divergence_deg)):
+        try:
+            ok = np.isfinite(value) and value > 0
+        except TypeError:
+            ok = False
+        if not ok:
+            raise ModelInputError(f"{name} must be a positive number, got {value!r}")
+
+
+def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=None,
+                     frequency_hz=None):
+    """The :class:`~snake_glider_sim.model.fast.Control` that runs ``controller`` or ``gait``
+    inside the compiled integrator, or None if it cannot (any other callable).
+
+    ``amplitude`` (normalised, eq. 6 and appendix) and ``frequency_hz`` may be given per
+    trajectory (arrays of ``batch_size``) to override those of an LQR ``controller``;
+    ``frequency_hz`` also overrides a gait's frequency.
+    """
+    from .fast import Control, passive_control
+    from .gait import TravellingWaveGait
+    from .lqr import LQRController, undulation_alpha
+
+    def per_trajectory(value, default, name):
+        try:
+            arr = np.asarray(default if value is None else value, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelInputError(f"{name} must be a number or an array of numbers") from None
+        if arr.ndim == 0:
+            arr = np.full(batch_size, float(arr))
+        elif arr.shape != (batch_size,):
+            raise ModelInputError(f"{name} must be a number or have one entry per initial "
+                                  f"state ({batch_size}), got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+            raise ModelInputError(f"{name} must be finite and >= 0, got {arr[~(arr >= 0)][:3]}")
+        return np.ascontiguousarray(arr)
+
+    base = passive_control(model, batch_size, mode=0 if gait is None else 1)
+    if gait is not None:
+        if not isinstance(gait, TravellingWaveGait) or gait.n_links != model.n:
+            return None
+        f = per_trajectory(frequency_hz, gait.frequency_hz, "frequency_hz")
+        return base._replace(omega=2.0 * np.pi * f, wave_A=float(gait.amplitude_rad),
+                             wave_phase=np.ascontiguousarray(gait._phase, dtype=float),
+                             wave_link1=bool(gait.link1_in_wave))
+    if controller is None:
+        return base
+    if not isinstance(controller, LQRController) or controller.model.n != model.n:
+        return None
+    a = per_trajectory(amplitude, controller.amplitude, "amplitude")
+    f = per_trajectory(frequency_hz, controller.frequency_hz, "frequency_hz")
+    alpha = np.array([undulation_alpha(controller.h, ai, model.n, controller.max_effort)
+                      for ai in a])
+    return base._replace(K=np.ascontiguousarray(controller.K, dtype=float),
+                         xr_e=np.ascontiguousarray(controller.xr_e, dtype=float),
+                         tau_e=np.ascontiguousarray(controller.tau_e, dtype=float),
+                         amplitude=np.ascontiguousarray(alpha[:, None] * controller.h[None, :]),
+                         omega=2.0 * np.pi * f)
+
+
+@dataclass
+class BatchResult:
+    """Result of :func:`simulate_batch` (one row per initial state).
+
+    Attributes
+    ----------
+    t : (k,) s, sample times (empty without ``output_dt``).  x : (B, k, state_size) samples
+    (NaN after a trajectory's end).  x_final : (B, state_size) state at the end (at the event
+    for a diverged trajectory).  t_end : (B,) s.  diverged : (B,) bool.
+    divergence_time : (B,) s (NaN where not diverged).  nfev : (B,) right-hand side calls.
+    peak_phi, peak_psi : (B,) rad, largest |phi| and |psi| over the integrator's steps.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    x_final: np.ndarray
+    t_end: np.ndarray
+    diverged: np.ndarray
+    divergence_time: np.ndarray
+    nfev: np.ndarray
+    peak_phi: np.ndarray
+    peak_psi: np.ndarray
+
+
+def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
+                   amplitude=None, frequency_hz=None, rtol=1e-6, atol=1e-8, output_dt=None,
+                   divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True):
+    """Integrate many trajectories at once with the compiled integrator, on all cores.
+
+    The same Dormand-Prince 5(4) steps as :func:`simulate` (scipy's RK45 algorithm, per
+    trajectory step control), each trajectory stopping at its own divergence event.
+
+    Parameters
+    ----------
+    model : ChainModel
+    x0 : (B, state_size) array_like, initial states.
+    controller : LQRController (equations 5/6) or None (zero torque).
+    gait : TravellingWaveGait (equation 7, prescribed shape) or None.
+    amplitude, frequency_hz : float or (B,) array, optional. Per-trajectory normalised
+        torque-undulation amplitude and frequency (Hz) overriding the controller's (for a gait:
+        its frequency).
+    output_dt : float, s, optional. Sample the trajectories every output_dt (memory: B x k x
+        state_size floats); None keeps only the final states.
+    """
+    from .fast import run_batch
+
+    if controller is not None and gait is not None:
+        raise ModelInputError("simulate_batch: give either a controller or a gait, not both")
+    _check_run(t_final, 1.0 if output_dt is None else output_dt, rtol, atol, divergence_deg)
+    try:
+        X0 = np.array(x0, dtype=float, ndmin=2)
+    except (TypeError, ValueError):
+        raise ModelInputError("initial states must be a numeric (B, state_size) array") from None
+    if X0.ndim != 2 or X0.shape[1] != model.state_size or X0.shape[0] == 0:
+        raise ModelInputError(f"initial states must have shape (B, {model.state_size}) for "
+                              f"n_links={model.n}, got {X0.shape}")
+    if not np.all(np.isfinite(X0)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(X0), axis=1))[0])
+        raise ModelInputError(f"initial state {bad} contains NaN or infinite values")
+    ctl = compiled_control(model, controller, gait, X0.shape[0], amplitude, frequency_hz)
+    if ctl is None:
+        raise ModelInputError("simulate_batch runs LQRController controllers and "
+                              "TravellingWaveGait gaits for this model; use simulate() for "
+                              f"other callables (got {type(controller or gait).__name__})")
+    t_samples = np.zeros(0) if output_dt is None else _sample_times(t_final, output_dt)
+    out = run_batch(model._plant, ctl, X0, t_final, rtol, atol, np.radians(divergence_deg),
+                    stop_on_divergence, t_samples)
+    if not np.all(out["ok"]):
+        bad = int(np.flatnonzero(~out["ok"])[0])
+        raise ModelInputError(f"integration failed for initial state {bad} at t = "
+                              f"{out['t_end'][bad]:.6g} s (step size too small or non-finite "
+                              "state)")
+    x = out["samples"]
+    for b, k in enumerate(out["n_written"]):
+        x[b, k:] = np.nan
+    if gait is not None and t_samples.size:
+        _overwrite_shape(model, gait, t_samples, x, frequency_hz)
+    t_div = np.where(out["diverged"], out["t_div"], np.nan)
+    return BatchResult(t=t_samples, x=x, x_final=out["x_final"], t_end=out["t_end"],
+                       diverged=out["diverged"], divergence_time=t_div, nfev=out["nfev"],
+                       peak_phi=out["peaks"][:, 0], peak_psi=out["peaks"][:, 1])
+
+
+def _overwrite_shape(model, gait, t, x, frequency_hz):
+    """Shape entries of prescribed-shape samples set to the gait's exact values."""
+    s = model.slices
+    for b in range(x.shape[0]):
+        g = gait
+        if frequency_hz is not None:
+            f = float(np.broadcast_to(frequency_hz, (x.shape[0],))[b])
+            g = type(gait)(gait.n_links, f, gait.amplitude_rad, gait.link1_in_wave)
+        for i, ti in enumerate(t):
+            if np.isfinite(x[b, i, 0]):
+                x[b, i, s["theta"]], x[b, i, s["theta_dot"]], _ = g(ti)
+
+
 def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
              method="RK45", rtol=1e-6, atol=1e-8, max_step=np.inf, output_dt=0.01,
-             divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True):
+             divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True, integrator="auto"):
     """Integrate the chain from ``x0`` for ``t_final`` seconds.
 
     Parameters
@@ -65,16 +231,33 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
     method, rtol, atol, max_step : passed to ``scipy.integrate.solve_ivp``.
     output_dt : float, s. Spacing of the returned samples (plus the final time).
     divergence_deg : float. Event threshold on |phi| and |psi|.
+    integrator : {"auto", "compiled", "scipy"}
+        "compiled" runs scipy's RK45 algorithm in compiled code (:func:`simulate_batch` with
+        one trajectory; for an LQRController, a TravellingWaveGait or no controller, with
+        ``method="RK45"`` and no ``max_step``); "scipy" calls ``solve_ivp`` with the model's
+        right-hand side; "auto" picks "compiled" where it applies and the model's backend is
+        "fast".
     """
     if controller is not None and gait is not None:
         raise ModelInputError("simulate: give either a controller (torque mode) or a gait "
                               "(prescribed shape), not both")
+    if integrator not in INTEGRATORS:
+        raise ModelInputError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     if not np.isfinite(t_final) or t_final <= 0:
         raise ModelInputError(f"t_final must be a positive number of seconds, got {t_final}")
     if not np.isfinite(output_dt) or output_dt <= 0:
         raise ModelInputError(f"output_dt must be positive, got {output_dt}")
     x0 = model.check_state(x0, "initial state").copy()
     s = model.slices
+    compiled_ok = (method == "RK45" and not np.isfinite(max_step)
+                   and compiled_control(model, controller, gait) is not None)
+    if integrator == "compiled" and not compiled_ok:
+        raise ModelInputError("simulate: the compiled integrator runs RK45 without max_step, "
+                              "for an LQRController, a TravellingWaveGait or no controller")
+    if integrator == "compiled" or (integrator == "auto" and compiled_ok
+                                    and model.backend == "fast"):
+        return _simulate_compiled(model, x0, t_final, controller, gait, rtol, atol, output_dt,
+                                  divergence_deg, stop_on_divergence)
     if gait is not None:
         th, thd, _ = gait(0.0)
         x0[s["theta"]], x0[s["theta_dot"]] = th, thd
@@ -105,8 +288,7 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
         ev.terminal = stop_on_divergence
         ev.direction = -1
 
-    t_eval = np.arange(0.0, t_final, output_dt)
-    t_eval = np.append(t_eval, t_final) if t_eval[-1] < t_final else t_eval
+    t_eval = _sample_times(t_final, output_dt)
     sol = solve_ivp(rhs, (0.0, t_final), x0, method=method, rtol=rtol, atol=atol,
                     max_step=max_step, t_eval=t_eval, events=(roll_event, pitch_event),
                     dense_output=False)
@@ -119,20 +301,46 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
         k = int(np.argmin([te[0] if te.size else np.inf for te in sol.t_events]))
         t = np.append(t, t_div)
         x = np.vstack([x, sol.y_events[k][0]])
+    if sol.status == -1:
+        raise ModelInputError(f"integration failed: {sol.message}")
+    return Trajectory(t=t, x=x, tau=_applied_torque(model, t, x, controller, gait),
+                      diverged=diverged, divergence_time=t_div, message=sol.message,
+                      nfev=int(sol.nfev))
+
+
+def _applied_torque(model, t, x, controller, gait):
+    """Joint torques along a trajectory (for a gait: those that realise it; x is updated to
+    the gait's exact shape)."""
+    s = model.slices
     if gait is not None:
         tau = np.empty((t.size, model.n_joints))
         for i, ti in enumerate(t):
             th, thd, thdd = gait(ti)
             x[i, s["theta"]], x[i, s["theta_dot"]] = th, thd
             tau[i] = model.prescribed_torque(x[i], thdd)
-    elif controller is not None:
-        tau = np.array([controller(ti, xi) for ti, xi in zip(t, x)])
-    else:
-        tau = np.zeros((t.size, model.n_joints))
-    if sol.status == -1:
-        raise ModelInputError(f"integration failed: {sol.message}")
-    return Trajectory(t=t, x=x, tau=tau, diverged=diverged, divergence_time=t_div,
-                      message=sol.message, nfev=int(sol.nfev))
+        return tau
+    if controller is not None:
+        return np.array([controller(ti, xi) for ti, xi in zip(t, x)])
+    return np.zeros((t.size, model.n_joints))
+
+
+def _simulate_compiled(model, x0, t_final, controller, gait, rtol, atol, output_dt,
+                       divergence_deg, stop_on_divergence):
+    r = simulate_batch(model, x0[None, :], t_final, controller, gait, rtol=rtol, atol=atol,
+                       output_dt=output_dt, divergence_deg=divergence_deg,
+                       stop_on_divergence=stop_on_divergence)
+    keep = np.isfinite(r.x[0, :, 0])
+    t, x = r.t[keep], r.x[0, keep]
+    diverged = bool(r.diverged[0])
+    t_div = float(r.divergence_time[0]) if diverged else None
+    if diverged and stop_on_divergence:
+        t = np.append(t, t_div)
+        x = np.vstack([x, r.x_final[0]])
+    message = ("A termination event occurred." if diverged and stop_on_divergence
+               else "The solver successfully reached the end of the integration interval.")
+    return Trajectory(t=t, x=x, tau=_applied_torque(model, t, x, controller, gait),
+                      diverged=diverged, divergence_time=t_div, message=message,
+                      nfev=int(r.nfev[0]))
 
 
 #: Choices of the "forward" direction of figure 8D's initial velocity (MODEL_NOTES.md).

@@ -59,11 +59,17 @@ def spin_until_shutdown(node):
     """Spin; on Ctrl-C or SIGTERM destroy the node and shut down cleanly (exit code 0)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.impl.implementation_singleton import rclpy_implementation
 
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except rclpy_implementation.RCLError:
+        # A signal shuts the context down while a callback is running (a publish, a wait
+        # set): that is the requested shutdown, not a failure. Anything else is re-raised.
+        if node.context.ok():
+            raise
     finally:
         closer = getattr(node, "close", None)
         if closer is not None:

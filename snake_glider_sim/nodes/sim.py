@@ -275,7 +275,9 @@ class SimNode(Node):
                               m.shape_from_joint_positions(qdd))
         self.accepted += 1
         self.last_command_wall = time.monotonic()
-        self.last_command_stamp = max(self.last_command_stamp, stamp)
+        # Capped at the simulation time: a command still in flight from before a reset
+        # (stamped ahead of the restarted clock) must not make every later one look old.
+        self.last_command_stamp = max(self.last_command_stamp, min(stamp, self.t))
         if self.watchdog_tripped:
             self.get_logger().info("commands resumed")
             self.watchdog_tripped = False

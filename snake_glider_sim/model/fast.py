@@ -1,0 +1,742 @@
+"""The fast path: the n-chain's right-hand side and a batch integrator compiled with Numba.
+
+Same equations as the reference implementation (:meth:`ChainModel._terms`, NumPy, kept as the
+readable statement of the physics and as the oracle of the tests), written as loops over
+links and strips so that Numba compiles them to machine code. The tests hold the two equal to
+round-off (about 1e-12 relative) on random states, with and without aerodynamics, in torque
+and prescribed-shape mode.
+
+The integrator is Dormand-Prince 5(4) with the step-size control, initial step, dense output
+and event location of :func:`scipy.integrate.solve_ivp` (``method="RK45"``), so a trajectory
+agrees with the scipy one to round-off growth along the trajectory, not to a looser integrator
+tolerance. Each trajectory of a batch has its own step size and stops at its own divergence
+event (|phi| or |psi| reaches the limit, section 3); a batch is spread over all cores
+(``numba.prange``, one trajectory per work item).
+
+Controllers inside the compiled loop are the paper's: the affine LQR law with torque
+undulation, ``tau = tau_e - K (x_r - x_r,e) + a sin(Omega_u t)`` (equations 5 and 6; zero K
+and a give the passive chain), and the travelling-wave gait of equation (7) in
+prescribed-shape mode. Anything else goes through :func:`~snake_glider_sim.model.simulate`
+with a Python controller (still using the compiled right-hand side).
+
+Compiled code is cached on disk (``cache=True``, next to this file); ``python -m
+snake_glider_sim.model.fast`` compiles everything once (``make setup`` runs it).
+"""
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from .errors import ModelInputError
+
+# The plant's constants in the form the kernels take (built by :func:`plant_constants`).
+Plant = namedtuple("Plant", [
+    "n", "link_mass", "link_length", "inertia", "gravity", "W", "torque_map",
+    "aerodynamics", "strip_offsets", "strip_k", "grid", "cl", "cl_slope", "cd", "cd_slope",
+])
+
+
+def plant_constants(model):
+    """The constants of ``model`` (a :class:`ChainModel`) packed for the compiled kernels."""
+    p = model.params
+    table = p.coefficient_table
+    grid, cl, cd = table._grid_rad, table._cl_grid, table._cd_grid
+    dg = np.diff(grid)
+    return Plant(
+        n=int(model.n), link_mass=float(model.link_mass),
+        link_length=float(model.link_length),
+        inertia=np.ascontiguousarray(model.link_inertia, dtype=np.float64),
+        gravity=float(p.gravity), W=np.ascontiguousarray(model._W, dtype=np.float64),
+        torque_map=np.ascontiguousarray(model.torque_map, dtype=np.float64),
+        aerodynamics=bool(model.aerodynamics),
+        strip_offsets=np.ascontiguousarray(model.strip_offsets, dtype=np.float64),
+        # 0.5 rho chord ds: dynamic pressure times strip area per |U_perp|^2 (section 2.1).
+        strip_k=float(0.5 * p.air_density * p.chord * model.strip_width),
+        grid=np.ascontiguousarray(grid, dtype=np.float64),
+        cl=np.ascontiguousarray(cl, dtype=np.float64),
+        cl_slope=np.ascontiguousarray(np.diff(cl) / dg, dtype=np.float64),
+        cd=np.ascontiguousarray(cd, dtype=np.float64),
+        cd_slope=np.ascontiguousarray(np.diff(cd) / dg, dtype=np.float64),
+    )
+
+
+# ---------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def _interp(grid, values, slopes, a):
+    """numpy.interp on a sorted grid (same formula: slope * (a - x_j) + f_j, clipped ends)."""
+    last = grid.size - 1
+    if a <= grid[0]:
+        return values[0]
+    if a >= grid[last]:
+        return values[last]
+    lo, hi = 0, last
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if grid[mid] <= a:
+            lo = mid
+        else:
+            hi = mid
+    if a == grid[lo]:
+        return values[lo]
+    return slopes[lo] * (a - grid[lo]) + values[lo]
+
+
+@njit(cache=True)
+def _workspace(n):
+    N = n + 5
+    return (np.zeros((N, N)), np.zeros(N), np.zeros((n, 3)), np.zeros((n, 3)),
+            np.zeros((n, 3)), np.zeros((3, N)), np.zeros(N))
+
+
+@njit(cache=True)
+def _mass_and_drift(p, x, ws):
+    """Fill M (N x N) and f (N) of equation (2), joint torques excluded (cf. ChainModel._terms)."""
+    M, f, e, c, G, J, _ = ws
+    n = p.n
+    nj = n - 1
+    N = n + 5
+    m = p.link_mass
+    l = p.link_length
+    Ie, Ic, Ib = p.inertia[0], p.inertia[1], p.inertia[2]
+    W = p.W
+    phi, psi = x[3], x[4]
+    vx, vy, vz = x[6], x[7], x[8]
+    wx, wy, wz = x[9], x[10], x[11]
+
+    # Shape geometry: e_j, c_j, link centres G_j (head at the origin, links in the x-y plane).
+    sx, sy = 0.0, 0.0  # cumulative sum of e_i over the links ahead of link j
+    for j in range(n):
+        th = 0.0 if j == 0 else x[12 + j - 1]
+        ct, st = math.cos(th), math.sin(th)
+        e[j, 0], e[j, 1], e[j, 2] = ct, st, 0.0
+        c[j, 0], c[j, 1], c[j, 2] = -st, ct, 0.0
+        G[j, 0] = -l * sx - 0.5 * l * ct
+        G[j, 1] = -l * sy - 0.5 * l * st
+        G[j, 2] = 0.0
+        sx += ct
+        sy += st
+
+    cp = math.cos(psi)
+    gbx = p.gravity * math.sin(psi)
+    gby = p.gravity * (-math.sin(phi) * cp)
+    gbz = p.gravity * (-math.cos(phi) * cp)
+
+    for i in range(N):
+        f[i] = 0.0
+        for k in range(N):
+            M[i, k] = 0.0
+
+    for j in range(n):
+        ex, ey = e[j, 0], e[j, 1]
+        cx, cy = c[j, 0], c[j, 1]
+        Gx, Gy, Gz = G[j, 0], G[j, 1], G[j, 2]
+        thd_j = 0.0 if j == 0 else x[12 + nj + j - 1]
+        # Partial velocities of the link centre: J = [I, -skew(G), W c] (active columns only).
+        ncol = 6 + min(j, nj)
+        for a in range(3):
+            for k in range(ncol):
+                J[a, k] = 0.0
+        J[0, 0] = 1.0
+        J[1, 1] = 1.0
+        J[2, 2] = 1.0
+        J[0, 4], J[0, 5] = Gz, -Gy
+        J[1, 3], J[1, 5] = -Gz, Gx
+        J[2, 3], J[2, 4] = Gy, -Gx
+        # Centre velocity rate from the shape, Gdot = sum_k W[j,k] thd_k c_{k+1}, and the
+        # centripetal part -sum_k W[j,k] thd_k^2 e_{k+1}.
+        gdx, gdy, gdz = 0.0, 0.0, 0.0
+        cex, cey, cez = 0.0, 0.0, 0.0
+        for k in range(6, ncol):
+            w = W[j, k - 6]
+            J[0, k] = w * c[k - 5, 0]
+            J[1, k] = w * c[k - 5, 1]
+            J[2, k] = w * c[k - 5, 2]
+            td = x[12 + nj + k - 6]
+            gdx += w * td * c[k - 5, 0]
+            gdy += w * td * c[k - 5, 1]
+            gdz += w * td * c[k - 5, 2]
+            cex -= w * td * td * e[k - 5, 0]
+            cey -= w * td * td * e[k - 5, 1]
+            cez -= w * td * td * e[k - 5, 2]
+        # Link inertia about its centre: Ie e e^T + Ic c c^T + Ib z z^T (body frame).
+        I00 = Ie * ex * ex + Ic * cx * cx
+        I01 = Ie * ex * ey + Ic * cx * cy
+        I11 = Ie * ey * ey + Ic * cy * cy
+        I22 = Ib
+        # M += m J^T J + Jw^T I Jw (Jw: identity on omega, z on this link's shape rate).
+        for a in range(ncol):
+            for b in range(a, ncol):
+                s = J[0, a] * J[0, b] + J[1, a] * J[1, b] + J[2, a] * J[2, b]
+                M[a, b] += m * s
+        M[3, 3] += I00
+        M[3, 4] += I01
+        M[4, 4] += I11
+        M[5, 5] += I22
+        if j > 0:
+            kk = 6 + j - 1
+            M[5, kk] += I22
+            M[kk, kk] += I22
+
+        # Velocities (body components): v_G = v + omega x G + Gdot, w_j = omega + thd_j z.
+        vGx = vx + (wy * Gz - wz * Gy) + gdx
+        vGy = vy + (wz * Gx - wx * Gz) + gdy
+        vGz = vz + (wx * Gy - wy * Gx) + gdz
+        wjx, wjy, wjz = wx, wy, wz + thd_j
+        # Velocity-product accelerations: omega x Gdot + centripetal + omega x v_G.
+        ax = (wy * gdz - wz * gdy) + cex + (wy * vGz - wz * vGy)
+        ay = (wz * gdx - wx * gdz) + cey + (wz * vGx - wx * vGz)
+        az = (wx * gdy - wy * gdx) + cez + (wx * vGy - wy * vGx)
+        # alpha_vp = omega x (thd_j z); moment = -I alpha_vp - w_j x (I w_j).
+        avx, avy = wy * thd_j, -wx * thd_j
+        Iwx = I00 * wjx + I01 * wjy
+        Iwy = I01 * wjx + I11 * wjy
+        Iwz = I22 * wjz
+        mx = -(I00 * avx + I01 * avy) - (wjy * Iwz - wjz * Iwy)
+        my = -(I01 * avx + I11 * avy) - (wjz * Iwx - wjx * Iwz)
+        mz = -(wjx * Iwy - wjy * Iwx)
+        Fx = m * (gbx - ax)
+        Fy = m * (gby - ay)
+        Fz = m * (gbz - az)
+        if p.aerodynamics:
+            # Blade elements (section 2.1, eq. 1): strip velocity v_G + eta (w_j x e_j).
+            rx = wjy * 0.0 - wjz * ey
+            ry = wjz * ex - wjx * 0.0
+            rz = wjx * ey - wjy * ex
+            sFx, sFy, sFz = 0.0, 0.0, 0.0
+            tFx, tFy, tFz = 0.0, 0.0, 0.0
+            for s_i in range(p.strip_offsets.size):
+                eta = p.strip_offsets[s_i]
+                Ux = vGx + eta * rx
+                Uy = vGy + eta * ry
+                Uz = vGz + eta * rz
+                u_c = Ux * cx + Uy * cy
+                u_b = Uz
+                speed = math.sqrt(u_c * u_c + u_b * u_b)
+                alpha = math.atan2(-u_b, abs(u_c))
+                cl = _interp(p.grid, p.cl, p.cl_slope, alpha)
+                cd = _interp(p.grid, p.cd, p.cd_slope, alpha)
+                sign = 1.0 if u_c >= 0.0 else -1.0
+                k = p.strip_k * speed
+                F_c = k * (-sign * cl * u_b - cd * u_c)
+                F_b = k * (cl * abs(u_c) - cd * u_b)
+                sx_ = F_c * cx
+                sy_ = F_c * cy
+                sFx += sx_
+                sFy += sy_
+                sFz += F_b
+                tFx += eta * sx_
+                tFy += eta * sy_
+                tFz += eta * F_b
+            Fx += sFx
+            Fy += sFy
+            Fz += sFz
+            # Moment about the link centre: e_j x sum(eta F).
+            mx += ey * tFz
+            my += -ex * tFz
+            mz += ex * tFy - ey * tFx
+        # f += J^T F + Jw^T moment.
+        for a in range(ncol):
+            f[a] += J[0, a] * Fx + J[1, a] * Fy + J[2, a] * Fz
+        f[3] += mx
+        f[4] += my
+        f[5] += mz
+        if j > 0:
+            f[6 + j - 1] += mz
+    for a in range(N):
+        for b in range(a):
+            M[a, b] = M[b, a]
+
+
+@njit(cache=True)
+def _cholesky_solve(M, rhs, size, out):
+    """Solve M[:size, :size] out = rhs (M symmetric positive definite; M is overwritten)."""
+    for i in range(size):
+        for k in range(i):
+            s = M[i, k]
+            for q in range(k):
+                s -= M[i, q] * M[k, q]
+            M[i, k] = s / M[k, k]
+        s = M[i, i]
+        for q in range(i):
+            s -= M[i, q] * M[i, q]
+        M[i, i] = math.sqrt(s)
+    for i in range(size):
+        s = rhs[i]
+        for q in range(i):
+            s -= M[i, q] * out[q]
+        out[i] = s / M[i, i]
+    for i in range(size - 1, -1, -1):
+        s = out[i]
+        for q in range(i + 1, size):
+            s -= M[q, i] * out[q]
+        out[i] = s / M[i, i]
+
+
+@njit(cache=True)
+def _kinematic_rates(x, dx):
+    """dr/dt = C^T v (C = Rx(phi) Ry(psi) Rz(chi)) and the Euler-angle rates, eq. (3)."""
+    phi, psi, chi = x[3], x[4], x[5]
+    cf, sf = math.cos(phi), math.sin(phi)
+    cp, sp = math.cos(psi), math.sin(psi)
+    cc, sc = math.cos(chi), math.sin(chi)
+    v0, v1, v2 = x[6], x[7], x[8]
+    dx[0] = cp * cc * v0 + (sf * sp * cc - cf * sc) * v1 + (cf * sp * cc + sf * sc) * v2
+    dx[1] = cp * sc * v0 + (sf * sp * sc + cf * cc) * v1 + (cf * sp * sc - sf * cc) * v2
+    dx[2] = -sp * v0 + sf * cp * v1 + cf * cp * v2
+    p_, q_, r_ = x[9], x[10], x[11]
+    qr = q_ * sf + r_ * cf
+    dx[3] = p_ + qr * math.tan(psi)
+    dx[4] = q_ * cf - r_ * sf
+    dx[5] = qr / cp
+
+
+@njit(cache=True)
+def _rhs_torque(p, x, tau, dx, ws):
+    """dx/dt in torque mode (equations 2 and 3)."""
+    M, f, _, _, _, _, u = ws
+    n = p.n
+    nj = n - 1
+    _mass_and_drift(p, x, ws)
+    D = p.torque_map
+    for k in range(nj):
+        s = 0.0
+        for q in range(nj):
+            s += D[k, q] * tau[q]
+        f[6 + k] += s
+    N = n + 5
+    _cholesky_solve(M, f, N, u)
+    _kinematic_rates(x, dx)
+    for i in range(6):
+        dx[6 + i] = u[i]
+    for k in range(nj):
+        dx[12 + k] = x[12 + nj + k]
+        dx[12 + nj + k] = u[6 + k]
+
+
+@njit(cache=True)
+def _rhs_prescribed(p, x, theta_ddot, dx, ws):
+    """dx/dt with the shape prescribed: M11 d(v, omega)/dt = f1 - M12 theta_ddot (eq. 8, 10)."""
+    M, f, _, _, _, _, u = ws
+    nj = p.n - 1
+    _mass_and_drift(p, x, ws)
+    for i in range(6):
+        s = f[i]
+        for k in range(nj):
+            s -= M[i, 6 + k] * theta_ddot[k]
+        f[i] = s
+    _cholesky_solve(M, f, 6, u)
+    _kinematic_rates(x, dx)
+    for i in range(6):
+        dx[6 + i] = u[i]
+    for k in range(nj):
+        dx[12 + k] = x[12 + nj + k]
+        dx[12 + nj + k] = theta_ddot[k]
+
+
+@njit(cache=True)
+def rhs_torque(p, x, tau):
+    """dx/dt for one state in torque mode (no checks; see ChainModel.derivatives)."""
+    dx = np.empty_like(x)
+    _rhs_torque(p, x, tau, dx, _workspace(p.n))
+    return dx
+
+
+@njit(cache=True)
+def rhs_prescribed(p, x, theta_ddot):
+    """dx/dt for one state with the shape prescribed (no checks)."""
+    dx = np.empty_like(x)
+    _rhs_prescribed(p, x, theta_ddot, dx, _workspace(p.n))
+    return dx
+
+
+@njit(cache=True, parallel=True)
+def rhs_torque_batch(p, X, T):
+    """dX/dt for a batch of states X (B, S) and torques T (B, n-1), over all cores."""
+    out = np.empty_like(X)
+    for b in prange(X.shape[0]):
+        _rhs_torque(p, X[b], T[b], out[b], _workspace(p.n))
+    return out
+
+
+# ---------------------------------------------------------------------------- controllers
+# Parameters of the compiled controllers, one row per trajectory where they differ.
+Control = namedtuple("Control", [
+    "mode",          # 0: affine torque law (LQR + undulation, eq. 5/6); 1: travelling wave (eq. 7)
+    "K", "reduced_indices", "xr_e", "tau_e",   # eq. (5): tau_e - K (x_r - x_r,e)
+    "amplitude",     # (B, n-1): alpha_u h, N m, of eq. (6)
+    "omega",         # (B,): Omega_u, rad/s (torque undulation or gait)
+    "wave_A", "wave_phase", "wave_link1",      # eq. (7): A, 2 pi j / n (j = 1..n), link 1 too
+])
+
+
+@njit(cache=True)
+def _torque(ctl, b, t, x, tau):
+    nj = tau.size
+    idx = ctl.reduced_indices
+    st = 0.0
+    if ctl.omega[b] != 0.0:
+        st = math.sin(ctl.omega[b] * t)
+    for k in range(nj):
+        s = 0.0
+        for q in range(idx.size):
+            s += ctl.K[k, q] * (x[idx[q]] - ctl.xr_e[q])
+        tau[k] = ctl.tau_e[k] - s + ctl.amplitude[b, k] * st
+
+
+@njit(cache=True)
+def _wave(ctl, b, t, nj, th, thd, thdd):
+    """Travelling wave of equation (7) and its derivatives (theta_j for j = 2..n)."""
+    A = ctl.wave_A
+    w = ctl.omega[b]
+    ph = ctl.wave_phase
+    p0, v0, a0 = 0.0, 0.0, 0.0
+    if ctl.wave_link1:
+        arg = ph[0] - w * t
+        p0, v0, a0 = A * math.cos(arg), A * w * math.sin(arg), -A * w * w * math.cos(arg)
+    for k in range(nj):
+        arg = ph[k + 1] - w * t
+        th[k] = A * math.cos(arg) - p0
+        thd[k] = A * w * math.sin(arg) - v0
+        thdd[k] = -A * w * w * math.cos(arg) - a0
+
+
+@njit(cache=True)
+def _f(p, ctl, b, t, y, dy, ws, tau, ybuf, th, thd):
+    if ctl.mode == 0:
+        _torque(ctl, b, t, y, tau)
+        _rhs_torque(p, y, tau, dy, ws)
+    else:
+        nj = p.n - 1
+        for i in range(y.size):
+            ybuf[i] = y[i]
+        _wave(ctl, b, t, nj, th, thd, tau)  # tau holds theta_ddot here
+        for k in range(nj):
+            ybuf[12 + k] = th[k]
+            ybuf[12 + nj + k] = thd[k]
+        _rhs_prescribed(p, ybuf, tau, dy, ws)
+
+
+# ---------------------------------------------------------------------------- Dormand-Prince
+# Dormand & Prince (1980) 5(4) tableau with Shampine's dense output, as scipy's RK45 uses it
+# (the tests check these against scipy.integrate.RK45).
+_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])
+_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+_E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+_P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933,
+     87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408,
+     701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+])
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+_ERROR_EXPONENT = -1.0 / 5.0   # error estimator of order 4
+
+
+@njit(cache=True)
+def _rms(v):
+    s = 0.0
+    for i in range(v.size):
+        s += v[i] * v[i]
+    return math.sqrt(s) / math.sqrt(v.size)
+
+
+@njit(cache=True)
+def _dense(y_old, K, h, theta, out):
+    """Shampine's interpolant at t_old + theta h (scipy's RkDenseOutput)."""
+    x1 = theta
+    x2 = x1 * theta
+    x3 = x2 * theta
+    x4 = x3 * theta
+    for i in range(y_old.size):
+        q0 = 0.0
+        q1 = 0.0
+        q2 = 0.0
+        q3 = 0.0
+        for s in range(7):
+            q0 += K[s, i] * _P[s, 0]
+            q1 += K[s, i] * _P[s, 1]
+            q2 += K[s, i] * _P[s, 2]
+            q3 += K[s, i] * _P[s, 3]
+        out[i] = y_old[i] + h * (q0 * x1 + q1 * x2 + q2 * x3 + q3 * x4)
+
+
+@njit(cache=True)
+def _event_root(y_old, K, h, t_old, index, limit, ybuf):
+    """Time in the step where |y[index]| reaches ``limit`` (it is below at the start and not
+    below at the end), by Brent-like bisection-secant (Illinois) on the dense output."""
+    a, b = 0.0, 1.0
+    _dense(y_old, K, h, a, ybuf)
+    fa = limit - abs(ybuf[index])
+    _dense(y_old, K, h, b, ybuf)
+    fb = limit - abs(ybuf[index])
+    if fa == 0.0:
+        return 0.0
+    side = 0
+    for _ in range(200):
+        if fb == fa:
+            m = 0.5 * (a + b)
+        else:
+            m = (a * fb - b * fa) / (fb - fa)
+        if not (a < m < b) or (b - a) < 1e-14:
+            m = 0.5 * (a + b)
+        _dense(y_old, K, h, m, ybuf)
+        fm = limit - abs(ybuf[index])
+        if fm == 0.0 or (b - a) * abs(h) < 4.0 * 2.220446049250313e-16 * (1.0 + abs(t_old)):
+            return m
+        if (fm > 0.0) == (fa > 0.0):
+            a, fa = m, fm
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = m, fm
+            if side == 1:
+                fa *= 0.5
+            side = 1
+    return 0.5 * (a + b)
+
+
+@njit(cache=True)
+def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence,
+                   t_samples, samples, x_final, peaks):
+    """One trajectory: scipy-RK45-equivalent steps; returns (t_end, diverged, t_div, nfev,
+    n_samples_written, ok). ``peaks`` gets max |phi| and max |psi| over the accepted steps."""
+    S = x0.size
+    nj = p.n - 1
+    ws = _workspace(p.n)
+    tau = np.zeros(nj)
+    th = np.zeros(nj)
+    thd = np.zeros(nj)
+    ybuf = np.zeros(S)
+    K = np.zeros((7, S))
+    y = x0.copy()
+    if ctl.mode == 1:
+        _wave(ctl, b, 0.0, nj, th, thd, tau)
+        for k in range(nj):
+            y[12 + k] = th[k]
+            y[12 + nj + k] = thd[k]
+    y_new = np.zeros(S)
+    ystage = np.zeros(S)
+    f0 = np.zeros(S)
+    scale = np.zeros(S)
+    err = np.zeros(S)
+    nfev = 0
+    t = 0.0
+    _f(p, ctl, b, t, y, f0, ws, tau, ybuf, th, thd)
+    nfev += 1
+
+    # Initial step (Hairer, Norsett & Wanner, II.4, as scipy's select_initial_step).
+    interval = t_final
+    for i in range(S):
+        scale[i] = atol + abs(y[i]) * rtol
+        err[i] = y[i] / scale[i]
+    d0 = _rms(err)
+    for i in range(S):
+        err[i] = f0[i] / scale[i]
+    d1 = _rms(err)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    for i in range(S):
+        ystage[i] = y[i] + h0 * f0[i]
+    _f(p, ctl, b, t + h0, ystage, K[1], ws, tau, ybuf, th, thd)
+    nfev += 1
+    for i in range(S):
+        err[i] = (K[1, i] - f0[i]) / scale[i]
+    d2 = _rms(err) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
+    h_abs = min(100 * h0, h1, interval)
+
+    n_written = 0
+    n_samp = t_samples.size
+    diverged = False
+    t_div = -1.0
+    # Sample at t = 0 (as solve_ivp's t_eval does).
+    while n_written < n_samp and t_samples[n_written] <= t:
+        for i in range(S):
+            samples[n_written, i] = y[i]
+        n_written += 1
+    g_old_phi = limit - abs(y[3])
+    g_old_psi = limit - abs(y[4])
+    peaks[0] = abs(y[3])
+    peaks[1] = abs(y[4])
+    while t < t_final:
+        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+        if h_abs < min_step:
+            h_abs = min_step
+        accepted = False
+        rejected = False
+        h = 0.0
+        t_new = t
+        while not accepted:
+            if h_abs < min_step:
+                for i in range(S):
+                    x_final[i] = y[i]
+                return t, diverged, t_div, nfev, n_written, False
+            t_new = t + h_abs
+            if t_new - t_final > 0:
+                t_new = t_final
+            h = t_new - t
+            h_abs = abs(h)
+            # Stages (scipy's rk_step).
+            for i in range(S):
+                K[0, i] = f0[i]
+            for s in range(1, 6):
+                for i in range(S):
+                    acc = 0.0
+                    for q in range(s):
+                        acc += K[q, i] * _A[s, q]
+                    ystage[i] = y[i] + acc * h
+                _f(p, ctl, b, t + _C[s] * h, ystage, K[s], ws, tau, ybuf, th, thd)
+                nfev += 1
+            for i in range(S):
+                acc = 0.0
+                for q in range(6):
+                    acc += K[q, i] * _B[q]
+                y_new[i] = y[i] + h * acc
+            _f(p, ctl, b, t + h, y_new, K[6], ws, tau, ybuf, th, thd)
+            nfev += 1
+            for i in range(S):
+                sc = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+                acc = 0.0
+                for q in range(7):
+                    acc += K[q, i] * _E[q]
+                err[i] = acc * h / sc
+            error_norm = _rms(err)
+            if error_norm < 1.0:
+                if error_norm == 0.0:
+                    factor = _MAX_FACTOR
+                else:
+                    factor = min(_MAX_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                accepted = True
+            else:
+                h_abs *= max(_MIN_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
+                rejected = True
+        if not np.all(np.isfinite(y_new)):
+            for i in range(S):
+                x_final[i] = y[i]
+            return t, diverged, t_div, nfev, n_written, False
+        # Divergence events (direction -1: from >= 0 to <= 0, as solve_ivp detects them).
+        g_phi = limit - abs(y_new[3])
+        g_psi = limit - abs(y_new[4])
+        root = 2.0
+        if g_old_phi >= 0.0 and g_phi <= 0.0:
+            root = min(root, _event_root(y, K, h, t, 3, limit, ybuf))
+        if g_old_psi >= 0.0 and g_psi <= 0.0:
+            root = min(root, _event_root(y, K, h, t, 4, limit, ybuf))
+        t_end = t_new
+        if root <= 1.0:
+            if not diverged:
+                diverged = True
+                t_div = t + root * h
+            if stop_on_divergence:
+                t_end = t + root * h
+        while n_written < n_samp and t_samples[n_written] <= t_end:
+            _dense(y, K, h, (t_samples[n_written] - t) / h, ybuf)
+            for i in range(S):
+                samples[n_written, i] = ybuf[i]
+            n_written += 1
+        if diverged and stop_on_divergence:
+            _dense(y, K, h, root, x_final)
+            peaks[0] = max(peaks[0], abs(x_final[3]))
+            peaks[1] = max(peaks[1], abs(x_final[4]))
+            return t_end, True, t_div, nfev, n_written, True
+        peaks[0] = max(peaks[0], abs(y_new[3]))
+        peaks[1] = max(peaks[1], abs(y_new[4]))
+        for i in range(S):
+            y[i] = y_new[i]
+            f0[i] = K[6, i]
+        t = t_new
+        g_old_phi, g_old_psi = g_phi, g_psi
+    for i in range(S):
+        x_final[i] = y[i]
+    return t, diverged, t_div, nfev, n_written, True
+
+
+@njit(cache=True, parallel=True)
+def _integrate_batch(p, ctl, X0, t_final, rtol, atol, limit, stop_on_divergence, t_samples,
+                     samples, x_final, t_end, diverged, t_div, nfev, n_written, ok, peaks):
+    for b in prange(X0.shape[0]):
+        te, dv, td, nf, nw, good = _integrate_one(p, ctl, b, X0[b], t_final, rtol, atol, limit,
+                                                  stop_on_divergence, t_samples, samples[b],
+                                                  x_final[b], peaks[b])
+        t_end[b] = te
+        diverged[b] = dv
+        t_div[b] = td
+        nfev[b] = nf
+        n_written[b] = nw
+        ok[b] = good
+
+
+def warm_up():
+    """Compile (or load from the on-disk cache) every kernel, for n = 3."""
+    from .chain import ChainModel
+
+    model = ChainModel(3, backend="fast")
+    p = model._plant
+    x = np.zeros(model.state_size)
+    x[6] = 1.0
+    rhs_torque(p, x, np.zeros(2))
+    rhs_prescribed(p, x, np.zeros(2))
+    rhs_torque_batch(p, x[None, :], np.zeros((1, 2)))
+    for mode in (0, 1):
+        ctl = passive_control(model, 1, mode=mode)
+        run_batch(p, ctl, x[None, :], 0.01, 1e-6, 1e-8, np.radians(80.0), True,
+                  np.array([0.0]))
+
+
+def passive_control(model, batch_size, mode=0):
+    """A Control with zero gains (mode 0) or a zero-amplitude wave (mode 1)."""
+    nj = model.n_joints
+    nr = model.reduced_indices.size
+    return Control(
+        mode=int(mode), K=np.zeros((nj, nr)),
+        reduced_indices=np.ascontiguousarray(model.reduced_indices, dtype=np.int64),
+        xr_e=np.zeros(nr), tau_e=np.zeros(nj), amplitude=np.zeros((batch_size, nj)),
+        omega=np.zeros(batch_size), wave_A=0.0,
+        wave_phase=2.0 * np.pi * np.arange(1, model.n + 1) / model.n, wave_link1=False)
+
+
+def run_batch(p, ctl, X0, t_final, rtol, atol, limit, stop_on_divergence, t_samples):
+    """Run the compiled batch integrator; returns a dict of per-trajectory arrays."""
+    B, S = X0.shape
+    samples = np.zeros((B, t_samples.size, S))
+    out = dict(x_final=np.zeros((B, S)), t_end=np.zeros(B), diverged=np.zeros(B, np.bool_),
+               t_div=np.zeros(B), nfev=np.zeros(B, np.int64), n_written=np.zeros(B, np.int64),
+               ok=np.zeros(B, np.bool_), peaks=np.zeros((B, 2)))
+    # One trajectory per work item: diverging ones end early, so static halves would idle.
+    with numba.parallel_chunksize(1):
+        _integrate_batch(p, ctl, np.ascontiguousarray(X0, dtype=np.float64), float(t_final),
+                         float(rtol), float(atol), float(limit), bool(stop_on_divergence),
+                         np.ascontiguousarray(t_samples, dtype=np.float64), samples,
+                         out["x_final"], out["t_end"], out["diverged"], out["t_div"],
+                         out["nfev"], out["n_written"], out["ok"], out["peaks"])
+    out["samples"] = samples
+    return out
+
+
+if __name__ == "__main__":
+    warm_up()
+    print("snake_glider_sim.model.fast: kernels compiled and cached")
