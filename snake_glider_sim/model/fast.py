@@ -579,6 +579,14 @@ def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence
     g_old_psi = limit - abs(y[4])
     peaks[0] = abs(y[3])
     peaks[1] = abs(y[4])
+    if g_old_phi <= 0.0 or g_old_psi <= 0.0:
+        # Already at or past the limit: it has reached it, at t = 0 (no crossing to find).
+        diverged = True
+        t_div = 0.0
+        if stop_on_divergence:
+            for i in range(S):
+                x_final[i] = y[i]
+            return 0.0, True, 0.0, nfev, n_written, True
     while t < t_final:
         min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
         if h_abs < min_step:

@@ -1,7 +1,8 @@
 """Integration of the n-chain over time (section 2.5): Dormand-Prince with a divergence event.
 
 A trajectory is "diverged" when |phi| or |psi| of link 1 reaches 80 deg (section 3); the
-integration stops there. Tolerances: scipy's RK45 (Dormand-Prince 5(4)) with rtol = 1e-6,
+integration stops there (at t = 0 for an initial state already at or past the limit, such as
+phi_i = 90 deg on figure 4's grid). Tolerances: scipy's RK45 (Dormand-Prince 5(4)) with rtol = 1e-6,
 atol = 1e-8 by default (the LQR closed loop's fastest poles are a few hundred 1/s with the
 default weights, so an explicit method is efficient).
 """
@@ -277,6 +278,13 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
             return model._derivatives(x, zero)
 
     limit = np.radians(divergence_deg)
+    if stop_on_divergence and max(abs(x0[3]), abs(x0[4])) >= limit:
+        # Starts at or past the limit: it has reached it at t = 0 (no crossing to find).
+        return Trajectory(t=np.zeros(1), x=x0[None, :],
+                          tau=_applied_torque(model, np.zeros(1), x0[None, :].copy(),
+                                              controller, gait),
+                          diverged=True, divergence_time=0.0,
+                          message="The initial state is past the divergence limit.", nfev=0)
 
     def roll_event(t, x):
         return limit - abs(x[3])
@@ -333,7 +341,7 @@ def _simulate_compiled(model, x0, t_final, controller, gait, rtol, atol, output_
     t, x = r.t[keep], r.x[0, keep]
     diverged = bool(r.diverged[0])
     t_div = float(r.divergence_time[0]) if diverged else None
-    if diverged and stop_on_divergence:
+    if diverged and stop_on_divergence and (t.size == 0 or t[-1] < t_div):
         t = np.append(t, t_div)
         x = np.vstack([x, r.x_final[0]])
     message = ("A termination event occurred." if diverged and stop_on_divergence

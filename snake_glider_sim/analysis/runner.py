@@ -1,0 +1,178 @@
+"""Running a sweep: chunks of cells on local processes or a Dask cluster, saved as they come.
+
+A sweep is a list of *tasks*, each a small JSON-able dict (a kind, a link number and a chunk
+of cells). :func:`evaluate` turns one task into an outcome array with the compiled batch
+integrator. :class:`SweepRunner` runs the tasks
+
+* on a local process pool, one process per core (each integrating its chunk on one thread),
+  or, given a scheduler address, on a Dask cluster (``distributed.Client``);
+* with a progress bar and an ETA (tqdm, on stderr);
+* saving each finished chunk under ``<output>/.cache/`` named by a hash of the task and of the
+  model's source files, so that a re-run with the same arguments loads what is done and
+  computes only the rest (and a changed model does not reuse stale results).
+
+Results are returned in task order, so the same arguments give the same data file whatever
+the order in which chunks finished.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import lru_cache
+from multiprocessing import get_context
+
+import numpy as np
+
+from ..model import ChainModel, ModelInputError, torque_undulation_controller
+from .cells import kinematic_undulation_outcomes, torque_undulation_outcomes
+
+_MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "model")
+
+
+@lru_cache(maxsize=1)
+def model_fingerprint():
+    """Hash of the model library's source and data: part of every cache key."""
+    h = hashlib.sha256()
+    data = os.path.join(os.path.dirname(_MODEL_DIR), "data")
+    for folder, ext in ((_MODEL_DIR, ".py"), (data, ".csv")):
+        for name in sorted(os.listdir(folder)):
+            if name.endswith(ext):
+                with open(os.path.join(folder, name), "rb") as fh:
+                    h.update(name.encode() + fh.read())
+    return h.hexdigest()[:16]
+
+
+def task_key(task):
+    blob = json.dumps(task, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256((model_fingerprint() + blob).encode()).hexdigest()[:24]
+
+
+@lru_cache(maxsize=8)
+def _controller(n):
+    """The LQR (default fixed point and weights) shared by every torque cell of this n."""
+    model = ChainModel(n)
+    return model, torque_undulation_controller(model, amplitude=0.0)
+
+
+def evaluate(task, single_thread=True):
+    """Outcome rows (k, 5: cells.OUTCOME) of one task."""
+    if single_thread:
+        import numba
+
+        numba.set_num_threads(1)  # the parallelism is across tasks
+    kind = task["kind"]
+    if kind == "torque":
+        model, ctrl = _controller(int(task["n"]))
+        return torque_undulation_outcomes(model, ctrl, np.asarray(task["cells"], dtype=float),
+                                          task["t_final"], task["velocity_deviation"])
+    if kind == "kinematic":
+        return kinematic_undulation_outcomes(int(task["n"]), task["frequencies_hz"],
+                                             task["t_final"], forward=task["forward"],
+                                             link1_in_wave=task["link1_in_wave"])
+    raise ModelInputError(f"unknown task kind {kind!r}")
+
+
+def _init_worker():
+    import numba
+
+    numba.set_num_threads(1)
+
+
+class SweepRunner:
+    """Runs tasks with resume and progress; see the module docstring.
+
+    Parameters
+    ----------
+    cache_dir : str
+        Where finished chunks are kept (created).
+    workers : int, optional
+        Local processes (default: all cores). 1 runs in this process on all cores.
+    scheduler : str, optional
+        Address of a Dask scheduler (``tcp://host:port``); the tasks go there instead.
+    progress : bool
+        Show the progress bar.
+    """
+
+    def __init__(self, cache_dir, workers=None, scheduler=None, progress=True):
+        self.cache_dir = cache_dir
+        self.workers = int(workers) if workers else (os.cpu_count() or 1)
+        if self.workers < 1:
+            raise ModelInputError(f"workers must be >= 1, got {workers}")
+        self.scheduler = scheduler
+        self.progress = progress
+        os.makedirs(cache_dir, exist_ok=True)
+        self.computed = 0   # chunks computed so far (the others came from the cache)
+        self.total = 0      # chunks asked for so far
+
+    def _path(self, task):
+        return os.path.join(self.cache_dir, task_key(task) + ".npy")
+
+    def _save(self, task, result):
+        path = self._path(task)
+        tmp = path + f".tmp{os.getpid()}"
+        with open(tmp, "wb") as fh:
+            np.save(fh, result)
+        os.replace(tmp, path)  # atomic: an interrupted run leaves no half chunk
+
+    def run(self, tasks, desc="cells"):
+        """Results of ``tasks`` (list of arrays, in task order)."""
+        from tqdm import tqdm
+
+        results = [None] * len(tasks)
+        todo = []
+        for i, task in enumerate(tasks):
+            path = self._path(task)
+            if os.path.exists(path):
+                results[i] = np.load(path)
+            else:
+                todo.append(i)
+        sizes = [_size(t) for t in tasks]
+        bar = tqdm(total=sum(sizes), initial=sum(sizes[i] for i in range(len(tasks))
+                                                 if i not in set(todo)),
+                   desc=desc, unit="traj", file=sys.stderr, disable=not self.progress,
+                   smoothing=0.1, dynamic_ncols=True)
+        self.computed += len(todo)
+        self.total += len(tasks)
+        try:
+            for i, result in self._execute(tasks, todo):
+                self._save(tasks[i], result)
+                results[i] = result
+                bar.update(sizes[i])
+        finally:
+            bar.close()
+        return results
+
+    def _execute(self, tasks, todo):
+        if not todo:
+            return
+        if self.scheduler:
+            from distributed import Client
+            from distributed import as_completed as dask_completed
+
+            with Client(self.scheduler, timeout="30s") as client:
+                futures = {client.submit(evaluate, tasks[i], True, pure=False): i
+                           for i in todo}
+                for fut in dask_completed(futures):
+                    yield futures[fut], fut.result()
+            return
+        if self.workers == 1:
+            for i in todo:
+                yield i, evaluate(tasks[i], single_thread=False)
+            return
+        with ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"),
+                                 initializer=_init_worker) as pool:
+            futures = {pool.submit(evaluate, tasks[i], True): i for i in todo}
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
+
+
+def _size(task):
+    return len(task["cells"]) if task["kind"] == "torque" else len(task["frequencies_hz"])
+
+
+def chunked(rows, size):
+    """Split a list of rows into chunks of at most ``size``."""
+    return [rows[i:i + size] for i in range(0, len(rows), size)]
