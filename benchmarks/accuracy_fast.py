@@ -1,6 +1,6 @@
 """Accuracy of the fast path on a sample of the figure 4 grid. Not a test: prints a summary.
 
-    .venv/bin/python benchmarks/accuracy_fast.py [--n 3] [--step 10] [--amplitudes 0 0.5 1]
+    .venv/bin/python benchmarks/accuracy_fast.py [--n 3] [--grid 0 75 7.5] [--amplitudes 0 0.5 1]
 
 For every cell (phi_i, psi_i on a grid of the first quadrant, normalised torque-undulation
 amplitude; 1.4 Hz, 15 s, 2 % velocity), the stable/diverged outcome and the trajectory from
@@ -35,13 +35,16 @@ def reference(args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=3)
-    ap.add_argument("--step", type=float, default=10.0, help="grid step of phi_i, psi_i, deg")
+    ap.add_argument("--grid", type=float, nargs=3, default=[0.0, 75.0, 7.5],
+                    metavar=("START", "STOP", "STEP"),
+                    help="phi_i and psi_i grid, deg (default 0 75 7.5: all below the 80 deg "
+                         "limit, so no cell is diverged by its initial condition alone)")
     ap.add_argument("--amplitudes", type=float, nargs="+", default=[0.0, 0.5, 1.0])
     ap.add_argument("--output", default=os.path.join("build", "accuracy_fast.csv"))
     args = ap.parse_args()
     model = ChainModel(args.n)
     ctrl = torque_undulation_controller(model, amplitude=0.0)
-    grid = np.arange(0.0, 90.0 + 1e-9, args.step)
+    grid = np.arange(args.grid[0], args.grid[1] + args.grid[2] / 2, args.grid[2])
     cells = [(p, s, a) for a in args.amplitudes for p in grid for s in grid]
     X0 = np.array([initial_state(model, ctrl.fixed_point, p, s, 0.02) for p, s, _ in cells])
     amps = np.array([c[2] for c in cells])
@@ -72,13 +75,18 @@ def main():
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    n_div = sum(r[2] for r in refs)
-    print(f"n = {args.n}: {len(cells)} cells (phi_i, psi_i 0..90 step {args.step:g} deg, "
+    n_div = int(sum(r[2] for r in refs))
+    print(f"n = {args.n}: {len(cells)} cells (phi_i, psi_i {grid[0]:g}..{grid[-1]:g} step "
+          f"{args.grid[2]:g} deg, "
           f"amplitudes {args.amplitudes}), {n_div} diverge in the reference")
     print(f"outcome differs in {len(mismatches)} of {len(cells)} cells {mismatches}")
     ad = np.array(angle_diff)
-    print(f"max |phi|, |psi| difference along the trajectories: median {np.median(ad):.2g} "
-          f"deg, 99th percentile {np.percentile(ad, 99):.2g} deg, max {ad.max():.2g} deg")
+    div = np.array([r[2] for r in refs])
+    for label, m in (("cells that stay up", ~div), ("cells that topple", div)):
+        if m.any():
+            print(f"max phi, psi difference along the trajectories, {label} ({m.sum()}): "
+                  f"median {np.median(ad[m]):.2g} deg, 95th percentile "
+                  f"{np.percentile(ad[m], 95):.2g} deg, max {ad[m].max():.2g} deg")
     if tdiv_diff:
         print(f"divergence time difference (both diverged): max {max(tdiv_diff):.2g} s")
     print(f"wall time: fast {t_fast:.1f} s (all cells, batched), reference {t_ref:.1f} s "

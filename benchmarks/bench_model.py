@@ -81,10 +81,14 @@ def trajectories(repeats):
                    for a in QUADRANT_DEG for b in QUADRANT_DEG])
     res = simulate_batch(fast, X0, 15.0, ctrl)
     t_batch = best_of(lambda: simulate_batch(fast, X0, 15.0, ctrl), repeats)
+    full = X0[~res.diverged]   # those that fly the whole 15 s (no early stop)
+    t_full = best_of(lambda: simulate_batch(fast, full, 15.0, ctrl), repeats)
     diff = np.abs(tr_fast.x[:, 3:5] - tr_ref.x[:, 3:5]).max()
     return dict(ref_ms=t_ref * 1e3, ref_nfev=tr_ref.nfev, single_ms=t_single * 1e3,
                 single_nfev=tr_fast.nfev, batch_ms=t_batch / len(X0) * 1e3, batch=len(X0),
                 batch_diverged=int(res.diverged.sum()), batch_nfev=float(res.nfev.mean()),
+                full_ms=t_full / len(full) * 1e3, full=len(full),
+                full_nfev=float(res.nfev[~res.diverged].mean()),
                 angle_diff_deg=np.degrees(diff))
 
 
@@ -158,8 +162,8 @@ def main():
     print(f"# snake_glider model benchmark ({platform.machine()}, {CORES} cores, Python "
           f"{platform.python_version()}, NumPy {np.__version__}, Numba {numba.__version__})")
     print()
-    print("| derivatives | reference (NumPy) | fast, one call | fast, per state in a batch "
-          "of 361 | reference / fast |")
+    print("| derivatives | reference (NumPy) | fast, one call from Python | fast, inside "
+          "compiled code (per state, 361 states) | reference / fast (one call) |")
     print("| --- | --- | --- | --- | --- |")
     for n in (3, 4, 20):
         r, f, b = derivatives_us(n, repeats)
@@ -176,6 +180,8 @@ def main():
     print(f"| fast: compiled, batched on {CORES} cores ({tr['batch']} initial conditions, "
           f"{tr['batch_diverged']} diverge) | {tr['batch_ms']:.2f} | "
           f"{tr['batch_nfev']:.0f} (mean) |")
+    print(f"| fast: compiled, batched on {CORES} cores, only the {tr['full']} that fly the "
+          f"whole 15 s | {tr['full_ms']:.2f} | {tr['full_nfev']:.0f} (mean) |")
     print(f"(max |phi|, |psi| difference fast vs reference over the 15 s: "
           f"{tr['angle_diff_deg']:.2g} deg)")
     print()
@@ -185,13 +191,14 @@ def main():
     else:
         print(f"| MuJoCo {mj['version']}, same chain in vacuum, 1 ms step, 15 s | mj_step, "
               f"ms per trajectory | rollout on {CORES} cores ({tr['batch']} trajectories), "
-              "ms per trajectory | ours batched (with aerodynamics) / MuJoCo rollout | "
+              "ms per trajectory | ours / MuJoCo rollout (ours batched, with aerodynamics, "
+              "full 15 s trajectories only) | "
               "head-to-tail joints vs ours after 1 s tumbling |")
         print("| --- | --- | --- | --- | --- |")
         for integ in ("Euler", "RK4"):
             f = mj[integ]
             print(f"| integrator {integ} | {f['single_ms']:.1f} | {f['batch_ms']:.1f} | "
-                  f"{tr['batch_ms'] / f['batch_ms']:.2f} | {f['err_1s']:.1e} m |")
+                  f"{tr['full_ms'] / f['batch_ms']:.2f} | {f['err_1s']:.1e} m |")
     print()
     k, sec, div = figure4_sweep(args.quick)
     print(f"| figure 4 sweep, n = 3{' (quick)' if args.quick else ''} | {k} trajectories | "

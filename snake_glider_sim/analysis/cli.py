@@ -24,7 +24,7 @@ DEFAULTS = {
                  "psi_i_deg": 40.0},
     "basin": {"n": [3, 4], "phi_deg": (0.0, 90.0, 5.0), "psi_deg": (0.0, 90.0, 5.0),
               "amplitudes": (0.0, 1.0, 0.1), "frequency_hz": 1.4},
-    "amplitude": {"n": [3, 4], "phi_i_deg": [20.0, 40.0, 60.0, 80.0],
+    "amplitude": {"n": [3, 4], "phi_i_deg": [30.0, 40.0, 50.0, 60.0],
                   "psi_deg": (0.0, 90.0, 5.0), "amplitudes": (0.0, 1.0, 0.05),
                   "frequency_hz": 1.4},
     "frequency": {"n": [3, 4], "phi_deg": (0.0, 90.0, 5.0), "psi_deg": (0.0, 90.0, 5.0),

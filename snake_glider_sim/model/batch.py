@@ -1,9 +1,9 @@
-"""The right-hand side of :class:`ChainModel` vectorised over a batch of states.
+"""The right-hand side of :class:`ChainModel` for a batch of states.
 
-Same equations and the same numbers as :meth:`ChainModel.derivatives` (to round-off; the
-tests compare them), with a leading batch axis everywhere, so that many trajectories advance
-with one NumPy call per stage. Groundwork for the fast path (performance issue): no
-validation inside the loop; :func:`batch_derivatives` validates once at the boundary.
+:func:`batch_derivatives` validates once at the boundary and evaluates with the model's
+backend: the compiled kernel (:mod:`.fast`) or, for ``backend="reference"``, :func:`_rhs`,
+the NumPy reference vectorised over a leading batch axis (same equations and numbers as
+:meth:`ChainModel.derivatives` to round-off; the tests compare them).
 """
 from __future__ import annotations
 
@@ -127,4 +127,9 @@ def batch_derivatives(model, X, T=None):
                               f"{model.n_joints}), got {T.shape}")
     if not np.all(np.isfinite(T)):
         raise ModelInputError("batch of torques contains NaN or infinite values")
+    if model.backend == "fast":
+        from .fast import rhs_torque_batch
+
+        return rhs_torque_batch(model._plant, np.ascontiguousarray(X),
+                                np.ascontiguousarray(T))
     return _rhs(model, X, T)

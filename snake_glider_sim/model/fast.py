@@ -353,12 +353,14 @@ def rhs_prescribed(p, x, theta_ddot):
     return dx
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def rhs_torque_batch(p, X, T):
-    """dX/dt for a batch of states X (B, S) and torques T (B, n-1), over all cores."""
+    """dX/dt for a batch of states X (B, S) and torques T (B, n-1), one core: the cost of an
+    evaluation inside compiled code, without the Python call (the benchmark's figure)."""
     out = np.empty_like(X)
-    for b in prange(X.shape[0]):
-        _rhs_torque(p, X[b], T[b], out[b], _workspace(p.n))
+    ws = _workspace(p.n)
+    for b in range(X.shape[0]):
+        _rhs_torque(p, X[b], T[b], out[b], ws)
     return out
 
 
