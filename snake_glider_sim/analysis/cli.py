@@ -16,6 +16,7 @@ import sys
 import time
 
 from ..model import ModelInputError
+from ..model.lqr import DEFAULT_MAX_UNDULATION_EFFORT
 
 #: Paper-size defaults and the quick presets, per study (flag name -> value).
 DEFAULTS = {
@@ -81,6 +82,11 @@ def build_parser():
             if name in d:
                 p.add_argument("--" + name.replace("_", "-"), type=float,
                                help=f"default {d[name]}")
+        if study in ("response", "basin", "amplitude", "frequency"):
+            p.add_argument("--max-effort", type=float, default=DEFAULT_MAX_UNDULATION_EFFORT,
+                           help="control effort (RMS joint torque, eq. A.3) of normalised "
+                                f"amplitude 1, N m (default {DEFAULT_MAX_UNDULATION_EFFORT:g}; "
+                                "the paper does not print its maximum)")
         if study == "response":
             p.add_argument("--phi-i-deg", type=float, help="default 30")
             p.add_argument("--psi-i-deg", type=float, help="default 40")
@@ -109,6 +115,9 @@ def resolve(args):
             setattr(args, name, value)
     if args.quick and args.t_final == 15.0 and "t_final" in QUICK[args.study]:
         args.t_final = QUICK[args.study]["t_final"]
+    effort = getattr(args, "max_effort", None)
+    if effort is not None and not effort > 0:
+        raise ModelInputError("--max-effort must be a positive torque, N m")
     if args.chunk_size < 1:
         raise ModelInputError("--chunk-size must be >= 1")
     if not args.t_final > 0:

@@ -51,10 +51,11 @@ def task_key(task):
 
 
 @lru_cache(maxsize=8)
-def _controller(n):
-    """The LQR (default fixed point and weights) shared by every torque cell of this n."""
+def _controller(n, max_effort):
+    """The LQR (default fixed point and weights) shared by every torque cell of this n;
+    ``max_effort`` (N m) is the control effort of normalised amplitude 1."""
     model = ChainModel(n)
-    return model, torque_undulation_controller(model, amplitude=0.0)
+    return model, torque_undulation_controller(model, amplitude=0.0, max_effort=max_effort)
 
 
 def evaluate(task, single_thread=True):
@@ -65,7 +66,7 @@ def evaluate(task, single_thread=True):
         numba.set_num_threads(1)  # the parallelism is across tasks
     kind = task["kind"]
     if kind == "torque":
-        model, ctrl = _controller(int(task["n"]))
+        model, ctrl = _controller(int(task["n"]), float(task["max_effort"]))
         return torque_undulation_outcomes(model, ctrl, np.asarray(task["cells"], dtype=float),
                                           task["t_final"], task["velocity_deviation"])
     if kind == "kinematic":

@@ -75,7 +75,8 @@ def read_rows(path):
 def torque_sweep(opts, runner, n, cells, desc):
     """Run torque-undulation cells for one n; rows (k, len(SWEEP_COLUMNS))."""
     tasks = [{"kind": "torque", "n": int(n), "cells": chunk.tolist(), "t_final": opts.t_final,
-              "velocity_deviation": opts.velocity_deviation}
+              "velocity_deviation": opts.velocity_deviation,
+              "max_effort": float(opts.max_effort)}
              for chunk in chunked(cells, opts.chunk_size)]
     outcome = np.vstack(runner.run(tasks, desc=desc))
     return np.column_stack([np.full(len(cells), float(n)), cells, outcome])
@@ -140,7 +141,8 @@ def run_basin(opts, runner):
         border = lqr_border(amin, phi)
         lines += [
             f"n = {n}: {cells.shape[0]} trajectories ({len(phi)} phi_i x {len(psi)} psi_i x "
-            f"{len(amps)} amplitudes, {opts.frequency_hz:g} Hz)",
+            f"{len(amps)} amplitudes, {opts.frequency_hz:g} Hz; amplitude 1 = "
+            f"{opts.max_effort:g} N m RMS joint torque)",
             f"  LQR alone stabilises {percent(amin == 0):.1f} % of the phi_i-psi_i grid; "
             f"with torque undulation (any amplitude) {percent(np.isfinite(amin)):.1f} %; "
             f"nothing stabilises {percent(~np.isfinite(amin)):.1f} %",
@@ -325,7 +327,8 @@ def run_response(opts, runner):
         model = ChainModel(n)
         for label, amp in (("lqr", 0.0), ("torque_undulation", opts.amplitude)):
             ctrl = torque_undulation_controller(model, amplitude=amp,
-                                                frequency_hz=opts.frequency_hz)
+                                                frequency_hz=opts.frequency_hz,
+                                                max_effort=opts.max_effort)
             x0 = initial_state(model, ctrl.fixed_point, opts.phi_i_deg, opts.psi_i_deg,
                                opts.velocity_deviation)
             tr = simulate(model, x0, opts.t_final, controller=ctrl)

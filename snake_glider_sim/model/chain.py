@@ -451,7 +451,10 @@ class ChainModel:
         if self.backend == "fast":
             from .fast import rhs_torque
 
-            return rhs_torque(self._plant, x, tau)
+            # Fresh C-contiguous writable float64 copies: the type the kernels were compiled
+            # (and cached) for, whatever views or read-only arrays the caller hands in.
+            return rhs_torque(self._plant, np.array(x, dtype=np.float64),
+                              np.array(tau, dtype=np.float64))
         return self._derivatives_reference(x, tau)
 
     def _derivatives_reference(self, x, tau):
@@ -486,7 +489,8 @@ class ChainModel:
         if self.backend == "fast":
             from .fast import rhs_prescribed
 
-            return rhs_prescribed(self._plant, x, theta_ddot)
+            return rhs_prescribed(self._plant, np.array(x, dtype=np.float64),
+                                  np.array(theta_ddot, dtype=np.float64))
         return self._derivatives_prescribed_reference(x, theta_ddot)
 
     def _derivatives_prescribed_reference(self, x, theta_ddot):
