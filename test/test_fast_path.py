@@ -96,14 +96,23 @@ def test_divergence_event_matches_scipy():
     c = simulate(model, x0, 15.0, integrator="compiled", **tight)
     d = simulate(model, x0, 15.0, integrator="scipy", **tight)
     assert c.divergence_time == pytest.approx(d.divergence_time, abs=1e-7)
+    # Starting past the limit: both say diverged at t = 0 (a crossing never happens).
+    x85 = initial_state(model, model.fixed_point(), 85.0, 0.0, 0.02)
+    for integrator in ("compiled", "scipy"):
+        tr = simulate(model, x85, 15.0, integrator=integrator)
+        assert tr.diverged and tr.divergence_time == 0.0 and tr.t.tolist() == [0.0]
 
 
 def test_each_trajectory_stops_at_its_own_event():
     model = ChainModel(3)
     ctrl = lqr_controller(model)
     X0 = np.array([initial_state(model, ctrl.fixed_point, a, 10.0, 0.02)
-                   for a in (0.0, 20.0, 85.0, 88.0)])
+                   for a in (0.0, 20.0, 60.0, 75.0, 85.0)])
     r = simulate_batch(model, X0, 15.0, ctrl, output_dt=0.1)
+    # A start past the limit has reached it: diverged at t = 0, where it stands.
+    assert r.diverged[4] and r.t_end[4] == 0.0 and r.divergence_time[4] == 0.0
+    assert np.array_equal(r.x_final[4], X0[4]) and np.all(np.isnan(r.x[4, 1:]))
+    r = simulate_batch(model, X0[:4], 15.0, ctrl, output_dt=0.1)
     assert list(r.diverged) == [False, False, True, True]
     assert np.all(r.t_end[:2] == 15.0) and np.all(r.t_end[2:] < 15.0)
     assert np.all(np.isnan(r.divergence_time[:2]))
