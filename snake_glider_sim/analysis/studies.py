@@ -16,7 +16,7 @@ import numpy as np
 from ..model import (ChainModel, TravellingWaveGait, initial_state, lqr_controller, simulate,
                      torque_undulation_controller)
 from ..model.lqr import linearize
-from ..model.simulate import passive_initial_state
+from ..model.simulate import DIVERGENCE_ANGLE_DEG, passive_initial_state
 from . import figures
 from .cells import OUTCOME, TORQUE_CELL, grid_cells
 from .runner import chunked
@@ -129,6 +129,13 @@ def lqr_border(amin, phi):
     return np.array(border)
 
 
+def _below_limit(phi, psi):
+    """(len(phi), len(psi)) mask of the starts with |phi_i|, |psi_i| below the 80 deg limit
+    (the others have reached it at t = 0)."""
+    return (np.abs(phi) < DIVERGENCE_ANGLE_DEG)[:, None] & \
+        (np.abs(psi) < DIVERGENCE_ANGLE_DEG)[None, :]
+
+
 def run_basin(opts, runner):
     phi, psi, amps = frange(opts.phi_deg), frange(opts.psi_deg), frange(opts.amplitudes)
     lines, maps, all_rows = [], {}, []
@@ -139,6 +146,7 @@ def run_basin(opts, runner):
         amin = min_stabilising_amplitude(rows, phi, psi, amps)
         maps[n] = amin
         border = lqr_border(amin, phi)
+        low = _below_limit(phi, psi)
         lines += [
             f"n = {n}: {cells.shape[0]} trajectories ({len(phi)} phi_i x {len(psi)} psi_i x "
             f"{len(amps)} amplitudes, {opts.frequency_hz:g} Hz; amplitude 1 = "
@@ -146,6 +154,10 @@ def run_basin(opts, runner):
             f"  LQR alone stabilises {percent(amin == 0):.1f} % of the phi_i-psi_i grid; "
             f"with torque undulation (any amplitude) {percent(np.isfinite(amin)):.1f} %; "
             f"nothing stabilises {percent(~np.isfinite(amin)):.1f} %",
+            f"  of the starts below the {DIVERGENCE_ANGLE_DEG:g} deg limit ({int(low.sum())} of "
+            f"{low.size}; the others count as diverged at t = 0): LQR alone "
+            f"{percent((amin == 0)[low]):.1f} %, with torque undulation "
+            f"{percent(np.isfinite(amin)[low]):.1f} %",
             f"  LQR-alone border (largest phi_i stable for all smaller phi_i), over psi_i: "
             f"median {np.nanmedian(border):g} deg, range {np.nanmin(border):g}.."
             f"{np.nanmax(border):g} deg (paper, n = 3: about 40 deg)",
@@ -185,16 +197,22 @@ def run_frequency(opts, runner):
         cells = grid_cells(phi, psi, amps, freqs)
         rows = torque_sweep(opts, runner, n, cells, f"frequency n={n}")
         all_rows.append(rows)
-        pct[n], curves[n] = [], {}
+        pct[n], curves[n], pct_low = [], {}, []
+        low = _below_limit(phi, psi)
         for f in freqs:
             amin = min_stabilising_amplitude(rows, phi, psi, amps, f)
             pct[n].append(percent(np.isfinite(amin)))
+            pct_low.append(percent(np.isfinite(amin)[low]))
             curves[n][f] = amin
         best = freqs[int(np.argmax(pct[n]))]
         lines.append(f"n = {n}: stabilisable % of the grid by frequency: " + ", ".join(
             f"{f:g} Hz {p:.1f}" for f, p in zip(freqs, pct[n])) + f"; largest at {best:g} Hz")
         lines.append(f"  LQR alone (amplitude 0, frequency-independent): "
                      f"{percent(np.isclose(curves[n][freqs[0]], 0.0)):.1f} %")
+        lines.append(f"  of the starts below the {DIVERGENCE_ANGLE_DEG:g} deg limit "
+                     f"({int(low.sum())} of {low.size}): " + ", ".join(
+                         f"{f:g} Hz {p:.1f}" for f, p in zip(freqs, pct_low))
+                     + f"; LQR alone {percent(np.isclose(curves[n][freqs[0]], 0.0)[low]):.1f} %")
     lines.append("paper: n = 3 largest within 1.4-1.6 Hz, shrinking fast outside; n = 4 "
                  "growing from about 70 % to about 95 % with frequency")
     write_rows(os.path.join(opts.output, "frequency.csv"), SWEEP_COLUMNS, np.vstack(all_rows))
