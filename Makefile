@@ -14,7 +14,7 @@ export ROS_LOG_DIR := $(CURDIR)/build/ros_log
 export RERUN_ANALYTICS := 0
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: setup glide test bench example-bag clean
+.PHONY: setup glide test bench reproduce example-bag clean
 
 setup: $(STAMP)
 
@@ -58,6 +58,12 @@ $(BENCH_STAMP): requirements-bench.txt $(STAMP)
 
 bench: $(BENCH_STAMP)
 	$(PY) benchmarks/bench_model.py
+
+# The paper's six studies at full size into docs/reproduction (REPRODUCTION.md; ~9 minutes on
+# 2 cores, resumable).
+STUDIES := fixed-point response basin amplitude frequency passive
+reproduce: setup
+	for s in $(STUDIES); do $(PY) -m snake_glider_sim.analysis $$s --output docs/reproduction || exit 1; done
 
 # Regenerate the small committed example recording (bags/example/).
 example-bag: setup

@@ -1,7 +1,8 @@
 """The n-chain glider model of Jafari, Tahmasian, Ross and Socha (2017), as a library.
 
-Pure Python/NumPy/SciPy: no ROS import anywhere in this package. Frames and sign conventions
-are documented once, in :mod:`snake_glider_sim.model.chain`.
+Python, NumPy, SciPy and Numba (the compiled fast path, :mod:`.fast`): no ROS import anywhere
+in this package. Frames and sign conventions are documented once, in
+:mod:`snake_glider_sim.model.chain`.
 
 Main entry points
 -----------------
@@ -14,6 +15,8 @@ TravellingWaveGait(n_links, frequency_hz, ...)
     Equation (7).
 simulate(model, x0, t_final, controller=None, gait=None)
     Dormand-Prince with the paper's divergence event.
+simulate_batch(model, X0, t_final, controller=None, gait=None, amplitude=..., frequency_hz=...)
+    Many trajectories at once, compiled, on all cores, each stopping at its own divergence.
 """
 from .airfoil import CoefficientTable
 from .chain import ChainModel, StateFields, Telemetry, velocity_aligned_angles
@@ -24,13 +27,15 @@ from .gait import TravellingWaveGait
 from .lqr import (LQRController, control_effort, default_weights, linearize, lqr_controller,
                   torque_undulation_controller, undulation_alpha)
 from .parameters import Parameters
-from .simulate import (DIVERGENCE_ANGLE_DEG, Trajectory, initial_state, simulate)
+from .simulate import (DIVERGENCE_ANGLE_DEG, BatchResult, Trajectory, initial_state, simulate,
+                       simulate_batch)
 
 __all__ = [
-    "ChainModel", "CoefficientTable", "DEFAULT_FAMILY_MEMBER", "DIVERGENCE_ANGLE_DEG",
-    "FixedPoint", "LQRController", "ModelInputError", "Parameters", "StateFields", "Telemetry",
-    "Trajectory", "TravellingWaveGait", "control_effort", "default_weights", "family_member",
-    "find_fixed_points", "glide_angle_of_attack", "initial_state", "linearize",
-    "lqr_controller", "select_fixed_point", "simulate", "torque_undulation_controller",
-    "undulation_alpha", "velocity_aligned_angles",
+    "BatchResult", "ChainModel", "CoefficientTable", "DEFAULT_FAMILY_MEMBER",
+    "DIVERGENCE_ANGLE_DEG", "FixedPoint", "LQRController", "ModelInputError", "Parameters",
+    "StateFields", "Telemetry", "Trajectory", "TravellingWaveGait", "control_effort",
+    "default_weights", "family_member", "find_fixed_points", "glide_angle_of_attack",
+    "initial_state", "linearize", "lqr_controller", "select_fixed_point", "simulate",
+    "simulate_batch", "torque_undulation_controller", "undulation_alpha",
+    "velocity_aligned_angles",
 ]
