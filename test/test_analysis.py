@@ -147,6 +147,7 @@ def test_min_passive_frequency_is_the_border_of_the_bulk():
     (["basin", "--quick", "--chunk-size", "0"], "--chunk-size must be >= 1"),
     (["basin", "--quick", "--n", "2"], "need n >= 3"),
     (["basin", "--quick", "--phi-deg", "90", "0", "5"], "need step > 0 and stop >= start"),
+    (["frequency", "--quick", "--max-effort", "0"], "--max-effort must be a positive torque"),
 ])
 def test_bad_options_one_line_error(tmp_path, capsys, argv, message):
     assert main(argv + ["--output", str(tmp_path), "--no-progress"]) == 2

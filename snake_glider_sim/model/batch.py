@@ -9,16 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .chain import _Z, _cross, blade_element_forces
+from .chain import _Z, _cross, _skew_batch, blade_element_forces
 from .errors import ModelInputError
-
-
-def _skew(a):
-    s = np.zeros(a.shape[:-1] + (3, 3))
-    s[..., 0, 1], s[..., 0, 2] = -a[..., 2], a[..., 1]
-    s[..., 1, 0], s[..., 1, 2] = a[..., 2], -a[..., 0]
-    s[..., 2, 0], s[..., 2, 1] = -a[..., 1], a[..., 0]
-    return s
 
 
 def _rhs(model, X, T):
@@ -43,7 +35,7 @@ def _rhs(model, X, T):
     N = model.n_speeds
     Jv = np.zeros((B, n, 3, N))
     Jv[:, :, :, 0:3] = np.eye(3)
-    Jv[:, :, :, 3:6] = -_skew(G)
+    Jv[:, :, :, 3:6] = -_skew_batch(G)
     Jv[:, :, :, 6:] = W[None, :, None, :] * np.swapaxes(c[:, 1:], 1, 2)[:, None, :, :]
     Ie, Ic, Ib = model.link_inertia
     I_links = Ie * e[..., :, None] * e[..., None, :] + Ic * c[..., :, None] * c[..., None, :]
