@@ -16,7 +16,7 @@ import sys
 import time
 
 from ..model import ModelInputError
-from ..model.lqr import DEFAULT_MAX_UNDULATION_EFFORT
+from ..model.lqr import BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT
 
 #: Paper-size defaults and the quick presets, per study (flag name -> value).
 DEFAULTS = {
@@ -87,6 +87,10 @@ def build_parser():
                            help="control effort (RMS joint torque, eq. A.3) of normalised "
                                 f"amplitude 1, N m (default {DEFAULT_MAX_UNDULATION_EFFORT:g}; "
                                 "the paper does not print its maximum)")
+            p.add_argument("--lqr-max-torque", type=float, default=BRYSON_MAX_TORQUE,
+                           help="Bryson's-rule acceptable joint torque of the LQR weight R, "
+                                f"N m (default {BRYSON_MAX_TORQUE:g}; the paper gives no "
+                                "weights)")
         if study == "response":
             p.add_argument("--phi-i-deg", type=float, help="default 30")
             p.add_argument("--psi-i-deg", type=float, help="default 40")
@@ -115,9 +119,10 @@ def resolve(args):
             setattr(args, name, value)
     if args.quick and args.t_final == 15.0 and "t_final" in QUICK[args.study]:
         args.t_final = QUICK[args.study]["t_final"]
-    effort = getattr(args, "max_effort", None)
-    if effort is not None and not effort > 0:
-        raise ModelInputError("--max-effort must be a positive torque, N m")
+    for flag in ("max_effort", "lqr_max_torque"):
+        value = getattr(args, flag, None)
+        if value is not None and not value > 0:
+            raise ModelInputError(f"--{flag.replace('_', '-')} must be a positive torque, N m")
     if args.chunk_size < 1:
         raise ModelInputError("--chunk-size must be >= 1")
     if not args.t_final > 0:

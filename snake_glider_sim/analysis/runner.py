@@ -27,6 +27,7 @@ from multiprocessing import get_context
 import numpy as np
 
 from ..model import ChainModel, ModelInputError, torque_undulation_controller
+from ..model.lqr import default_weights
 from .cells import kinematic_undulation_outcomes, torque_undulation_outcomes
 
 _MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "model")
@@ -51,11 +52,13 @@ def task_key(task):
 
 
 @lru_cache(maxsize=8)
-def _controller(n, max_effort):
-    """The LQR (default fixed point and weights) shared by every torque cell of this n;
-    ``max_effort`` (N m) is the control effort of normalised amplitude 1."""
+def _controller(n, max_effort, lqr_max_torque):
+    """The LQR (default fixed point, Bryson weights with ``lqr_max_torque`` N m) shared by
+    every torque cell of this n; ``max_effort`` (N m) is the effort of normalised amplitude 1."""
     model = ChainModel(n)
-    return model, torque_undulation_controller(model, amplitude=0.0, max_effort=max_effort)
+    Q, R = default_weights(model, max_torque=lqr_max_torque)
+    return model, torque_undulation_controller(model, amplitude=0.0, max_effort=max_effort,
+                                               Q=Q, R=R)
 
 
 def evaluate(task, single_thread=True):
@@ -66,7 +69,8 @@ def evaluate(task, single_thread=True):
         numba.set_num_threads(1)  # the parallelism is across tasks
     kind = task["kind"]
     if kind == "torque":
-        model, ctrl = _controller(int(task["n"]), float(task["max_effort"]))
+        model, ctrl = _controller(int(task["n"]), float(task["max_effort"]),
+                                  float(task["lqr_max_torque"]))
         return torque_undulation_outcomes(model, ctrl, np.asarray(task["cells"], dtype=float),
                                           task["t_final"], task["velocity_deviation"])
     if kind == "kinematic":

@@ -16,6 +16,7 @@ import numpy as np
 from ..model import (ChainModel, TravellingWaveGait, initial_state, lqr_controller, simulate,
                      torque_undulation_controller)
 from ..model.lqr import linearize
+from ..model.lqr import default_weights
 from ..model.simulate import DIVERGENCE_ANGLE_DEG, passive_initial_state
 from . import figures
 from .cells import OUTCOME, TORQUE_CELL, grid_cells
@@ -76,7 +77,8 @@ def torque_sweep(opts, runner, n, cells, desc):
     """Run torque-undulation cells for one n; rows (k, len(SWEEP_COLUMNS))."""
     tasks = [{"kind": "torque", "n": int(n), "cells": chunk.tolist(), "t_final": opts.t_final,
               "velocity_deviation": opts.velocity_deviation,
-              "max_effort": float(opts.max_effort)}
+              "max_effort": float(opts.max_effort),
+              "lqr_max_torque": float(opts.lqr_max_torque)}
              for chunk in chunked(cells, opts.chunk_size)]
     outcome = np.vstack(runner.run(tasks, desc=desc))
     return np.column_stack([np.full(len(cells), float(n)), cells, outcome])
@@ -150,7 +152,8 @@ def run_basin(opts, runner):
         lines += [
             f"n = {n}: {cells.shape[0]} trajectories ({len(phi)} phi_i x {len(psi)} psi_i x "
             f"{len(amps)} amplitudes, {opts.frequency_hz:g} Hz; amplitude 1 = "
-            f"{opts.max_effort:g} N m RMS joint torque)",
+            f"{opts.max_effort:g} N m RMS joint torque; LQR Bryson torque "
+            f"{opts.lqr_max_torque:g} N m)",
             f"  LQR alone stabilises {percent(amin == 0):.1f} % of the phi_i-psi_i grid; "
             f"with torque undulation (any amplitude) {percent(np.isfinite(amin)):.1f} %; "
             f"nothing stabilises {percent(~np.isfinite(amin)):.1f} %",
@@ -344,9 +347,10 @@ def run_response(opts, runner):
     for n in opts.n:
         model = ChainModel(n)
         for label, amp in (("lqr", 0.0), ("torque_undulation", opts.amplitude)):
+            Q, R = default_weights(model, max_torque=opts.lqr_max_torque)
             ctrl = torque_undulation_controller(model, amplitude=amp,
                                                 frequency_hz=opts.frequency_hz,
-                                                max_effort=opts.max_effort)
+                                                max_effort=opts.max_effort, Q=Q, R=R)
             x0 = initial_state(model, ctrl.fixed_point, opts.phi_i_deg, opts.psi_i_deg,
                                opts.velocity_deviation)
             tr = simulate(model, x0, opts.t_final, controller=ctrl)
