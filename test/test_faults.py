@@ -202,7 +202,10 @@ def test_killed_controller_watchdog_then_new_controller_takes_over(tmp_path):
         lqr.wait()
         t_kill = time.monotonic()
         assert mon.spin_until(lambda m: all(e == 0.0 for e in m.joint_effort), 5)
-        assert time.monotonic() - t_kill < 0.3 + 0.5  # within the timeout (+ one tick)
+        # Soon after the timeout: the margin allows for a loaded 2-core machine, where this
+        # monitor's own delivery lags (CI measured 0.99 s). No lower bound: the last command
+        # reached the simulator some unknown time before the kill (0.24 s seen).
+        assert time.monotonic() - t_kill < 0.3 + 2.0
         assert "no command for 0.3 s" in log.read_text()
         commands = []
         mon.node.create_subscription(JointCommand, "joint_command", commands.append, 100)

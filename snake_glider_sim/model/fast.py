@@ -748,5 +748,9 @@ def run_batch(p, ctl, X0, t_final, rtol, atol, limit, stop_on_divergence, t_samp
 
 
 if __name__ == "__main__":
-    warm_up()
+    # Compile through the imported module, not this __main__ copy: the on-disk cache is keyed
+    # by module, and the nodes and tests import snake_glider_sim.model.fast.
+    from snake_glider_sim.model import fast as _fast
+
+    _fast.warm_up()
     print("snake_glider_sim.model.fast: kernels compiled and cached")
