@@ -65,10 +65,9 @@ def kinematic_undulation_outcomes(n_links, frequencies_hz, t_final=DEFAULT_HORIZ
     link number and each frequency, from figure 8D's upright start."""
     f = np.atleast_1d(np.asarray(frequencies_hz, dtype=float))
     model = ChainModel(int(n_links), params)
-    X0, gaits = [], []
-    for fi in f:
-        gait = TravellingWaveGait(model.n, fi, link1_in_wave=link1_in_wave)
-        X0.append(passive_initial_state(model, gait, forward_speed, sinking_speed, forward))
-        gaits.append(gait)
-    r = simulate_batch(model, np.array(X0), t_final, gait=gaits[0], frequency_hz=f)
+    gaits = [TravellingWaveGait(model.n, fi, link1_in_wave=link1_in_wave) for fi in f]
+    X0 = np.array([passive_initial_state(model, g, forward_speed, sinking_speed, forward)
+                   for g in gaits])
+    # One gait for the wave's shape; each trajectory runs at its own frequency.
+    r = simulate_batch(model, X0, t_final, gait=gaits[0], frequency_hz=f)
     return _outcome(r)

@@ -268,8 +268,8 @@ def run_passive(opts, runner):
     lines.append("stable frequencies per n: " + ", ".join(f"{n}: {k}"
                                                          for n, k in stable_any.items()))
     # Figure 8C-F: one run in detail.
-    ex = example_passive_run(opts.example_n, opts.example_frequency_hz, opts.forward,
-                             bool(opts.link1_in_wave), opts.t_final)
+    ex, _ = example_passive_run(opts.example_n, opts.example_frequency_hz, opts.forward,
+                                bool(opts.link1_in_wave), opts.t_final)
     write_rows(os.path.join(opts.output, "passive_example.csv"), tuple(ex), np.column_stack(
         list(ex.values())))
     late = ex["t_s"] > ex["t_s"][-1] - 5.0
@@ -284,9 +284,10 @@ def run_passive(opts, runner):
     return lines
 
 
-def example_passive_run(n, frequency_hz, forward, link1_in_wave, t_final):
-    """Figure 8C-F: time series of the kinematic-undulation run (dict of columns)."""
-    model = ChainModel(int(n))
+def example_passive_run(n, frequency_hz, forward, link1_in_wave, t_final, params=None):
+    """Figure 8C-F: the kinematic-undulation run from figure 8D's start; returns (dict of
+    time-series columns, diverged)."""
+    model = ChainModel(int(n), params)
     gait = TravellingWaveGait(model.n, frequency_hz, link1_in_wave=link1_in_wave)
     tr = simulate(model, passive_initial_state(model, gait, 8.0, 3.0, forward), t_final,
                   gait=gait)
@@ -295,12 +296,13 @@ def example_passive_run(n, frequency_hz, forward, link1_in_wave, t_final):
     com = np.array([t.com_position for t in tel]) / model.params.total_length
     vcom = np.array([t.com_velocity for t in tel])
     return {
-        "t_s": tr.t, "com_x_per_length": com[:, 0], "com_y_per_length": com[:, 1],
+        "t_s": tr.t, "phi_deg": np.degrees(tr.x[:, 3]), "psi_deg": np.degrees(tr.x[:, 4]),
+        "com_x_per_length": com[:, 0], "com_y_per_length": com[:, 1],
         "com_z_per_length": com[:, 2], "roll_deg": rpy[:, 0], "pitch_deg": rpy[:, 1],
         "yaw_deg": rpy[:, 2], "roll_rate_deg_s": np.gradient(rpy[:, 0], tr.t),
         "pitch_rate_deg_s": np.gradient(rpy[:, 1], tr.t),
         "forward_speed_m_s": np.hypot(vcom[:, 0], vcom[:, 1]), "sinking_speed_m_s": vcom[:, 2],
-    }
+    }, tr.diverged
 
 
 # ---------------------------------------------------------------------------- figure 3

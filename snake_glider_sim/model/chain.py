@@ -447,6 +447,18 @@ class ChainModel:
             plant = self.__dict__["_plant_cache"] = plant_constants(self)
         return plant
 
+    def _terms_at(self, x):
+        """M and f of equation (2) at state x (NumPy reference)."""
+        s = self.slices
+        phi, psi, _ = x[s["euler"]]
+        return self._terms(phi, psi, x[s["velocity"]], x[s["omega"]], x[s["theta"]],
+                           x[s["theta_dot"]])
+
+    @staticmethod
+    def _body_accelerations(M, f, theta_ddot):
+        """d(v, omega)/dt for a prescribed shape: M11 a = f1 - M12 theta_ddot (eq. 8/10)."""
+        return np.linalg.solve(M[:6, :6], f[:6] - M[:6, 6:] @ theta_ddot)
+
     def _derivatives(self, x, tau):
         if self.backend == "fast":
             from .fast import rhs_torque
@@ -459,9 +471,7 @@ class ChainModel:
 
     def _derivatives_reference(self, x, tau):
         s = self.slices
-        phi, psi, _ = x[s["euler"]]
-        M, f = self._terms(phi, psi, x[s["velocity"]], x[s["omega"]], x[s["theta"]],
-                           x[s["theta_dot"]])
+        M, f = self._terms_at(x)
         f[6:] += self.torque_map @ tau
         udot = np.linalg.solve(M, f)
         dx = np.empty_like(x)
@@ -495,10 +505,8 @@ class ChainModel:
 
     def _derivatives_prescribed_reference(self, x, theta_ddot):
         s = self.slices
-        phi, psi, _ = x[s["euler"]]
-        M, f = self._terms(phi, psi, x[s["velocity"]], x[s["omega"]], x[s["theta"]],
-                           x[s["theta_dot"]])
-        body = np.linalg.solve(M[:6, :6], f[:6] - M[:6, 6:] @ theta_ddot)  # eq. (8)/(10)
+        M, f = self._terms_at(x)
+        body = self._body_accelerations(M, f, theta_ddot)
         dx = np.empty_like(x)
         dx[s["position"]], dx[s["euler"]] = self._kinematic_rates(x)
         dx[6:12] = body
@@ -510,11 +518,8 @@ class ChainModel:
         """Joint torques (N m) that realise ``theta_ddot`` at state ``x`` (inverse dynamics)."""
         x = self.check_state(x)
         theta_ddot = self._check_shape_vector(theta_ddot, "theta_ddot")
-        s = self.slices
-        phi, psi, _ = x[s["euler"]]
-        M, f = self._terms(phi, psi, x[s["velocity"]], x[s["omega"]], x[s["theta"]],
-                           x[s["theta_dot"]])
-        body = np.linalg.solve(M[:6, :6], f[:6] - M[:6, 6:] @ theta_ddot)
+        M, f = self._terms_at(x)
+        body = self._body_accelerations(M, f, theta_ddot)
         gen = M[6:, :6] @ body + M[6:, 6:] @ theta_ddot - f[6:]
         return np.linalg.solve(self.torque_map, gen)
 

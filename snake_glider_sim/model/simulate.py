@@ -80,7 +80,7 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
     trajectory (arrays of ``batch_size``) to override those of an LQR ``controller``;
     ``frequency_hz`` also overrides a gait's frequency.
     """
-    from .fast import Control, passive_control
+    from .fast import passive_control
     from .gait import TravellingWaveGait
     from .lqr import LQRController, undulation_alpha
 
@@ -244,10 +244,7 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
                               "(prescribed shape), not both")
     if integrator not in INTEGRATORS:
         raise ModelInputError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    if not np.isfinite(t_final) or t_final <= 0:
-        raise ModelInputError(f"t_final must be a positive number of seconds, got {t_final}")
-    if not np.isfinite(output_dt) or output_dt <= 0:
-        raise ModelInputError(f"output_dt must be positive, got {output_dt}")
+    _check_run(t_final, output_dt, rtol, atol, divergence_deg)
     x0 = model.check_state(x0, "initial state").copy()
     s = model.slices
     compiled_ok = (method == "RK45" and not np.isfinite(max_step)

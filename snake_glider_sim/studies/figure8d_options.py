@@ -12,24 +12,23 @@ import time
 
 import numpy as np
 
-from ..model import ChainModel, CoefficientTable, Parameters, TravellingWaveGait, simulate
-from ..model.simulate import FORWARD_DIRECTIONS, passive_initial_state
+from ..analysis.studies import example_passive_run
+from ..model import CoefficientTable, Parameters
+from ..model.simulate import FORWARD_DIRECTIONS
 
 
 def run(n=20, frequency_hz=1.6, forward="principal_axis", link1_in_wave=False, cd_at_90=2.1):
     base = CoefficientTable.default()
     table = CoefficientTable(base.aoa_deg, base.cl, base.cd, cd_at_90=cd_at_90,
                              source=base.source)
-    model = ChainModel(n, Parameters(coefficient_table=table))
-    gait = TravellingWaveGait(n, frequency_hz, link1_in_wave=link1_in_wave)
-    tr = simulate(model, passive_initial_state(model, gait, 8.0, 3.0, forward), 15.0, gait=gait)
-    rpy = np.array([model.telemetry(x).roll_pitch_yaw_deg for x in tr.x])
-    late = tr.t > tr.t[-1] - 5.0
+    ex, diverged = example_passive_run(n, frequency_hz, forward, link1_in_wave, 15.0,
+                                       Parameters(coefficient_table=table))
+    late = ex["t_s"] > ex["t_s"][-1] - 5.0
     return {
-        "diverged": tr.diverged, "peak_roll": np.abs(rpy[:, 0]).max(),
-        "peak_pitch": np.abs(rpy[:, 1]).max(), "late_roll": rpy[late, 0].mean(),
-        "late_pitch": rpy[late, 1].mean(),
-        "max_phi_psi": np.degrees(np.abs(tr.x[:, 3:5]).max()),
+        "diverged": diverged, "peak_roll": np.abs(ex["roll_deg"]).max(),
+        "peak_pitch": np.abs(ex["pitch_deg"]).max(), "late_roll": ex["roll_deg"][late].mean(),
+        "late_pitch": ex["pitch_deg"][late].mean(),
+        "max_phi_psi": max(np.abs(ex["phi_deg"]).max(), np.abs(ex["psi_deg"]).max()),
     }
 
 
