@@ -55,7 +55,7 @@ def test_bad_commands_are_refused_counted_and_logged_once(tmp_path):
                 domain, log)
     mon = Monitor(domain)
     diags = []
-    mon.node.create_subscription(DiagnosticArray, "diagnostics", diags.append, 10)
+    mon.node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
     pub = mon.node.create_publisher(JointCommand, "joint_command", 10)
     try:
         assert mon.spin_until(lambda m: stamp(m) > 0.1, 30)

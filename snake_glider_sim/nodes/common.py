@@ -18,11 +18,13 @@ FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(_
                                "data", "fastdds_localhost.xml")
 os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)
 
-#: Topic and service names (relative, so a namespace or remapping moves them all).
+#: Topic and service names (relative, so a namespace or remapping moves them all), except
+#: /clock and /diagnostics: absolute because use_sim_time nodes and ROS's
+#: diagnostic_aggregator listen exactly there.
 STATE_TOPIC = "state"
 COMMAND_TOPIC = "joint_command"
 JOINT_STATES_TOPIC = "joint_states"
-DIAGNOSTICS_TOPIC = "diagnostics"
+DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
 
 

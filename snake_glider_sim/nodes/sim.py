@@ -58,6 +58,8 @@ PARAMETERS = {
     "on_divergence": ("freeze", "'freeze' (stop integrating) or 'reset'"),
     "rerun_rrd": ("", "log the run live to this Rerun .rrd file (empty: off)"),
     "coefficient_file": ("", "CSV of aoa_deg, cl, cd (empty: Holden et al. 2014 Re 13000)"),
+    "publish_clock": (True, "publish sim time on /clock; false for a second simulator on the "
+                            "same domain, which then relies on another sim's clock or none"),
 }
 
 
@@ -72,7 +74,9 @@ class SimNode(Node):
 
         self.state_pub = self.create_publisher(ChainState, common.STATE_TOPIC, 10)
         self.joint_pub = self.create_publisher(JointState, common.JOINT_STATES_TOPIC, 10)
-        self.clock_pub = self.create_publisher(Clock, common.CLOCK_TOPIC, 10)
+        # One /clock per domain: a second simulator must not publish it (two clocks jump).
+        self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, 10)
+                          if self.cfg["publish_clock"] else None)
         self.create_subscription(JointCommand, common.COMMAND_TOPIC, self._on_command, 10)
         self.create_service(Reset, "reset", self._on_reset)
         self.create_service(Trigger, "pause", self._on_pause)
@@ -286,7 +290,9 @@ class SimNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         st = DiagnosticStatus()
-        st.name = f"{self.get_name()}: commands"
+        # Fully qualified name (namespace included): two robots' statuses stay apart on the
+        # shared /diagnostics.
+        st.name = f"{self.get_fully_qualified_name()}: commands"
         st.hardware_id = "snake_glider_sim"
         bad = sum(self.refused.values())
         st.level = DiagnosticStatus.WARN if (bad or self.watchdog_tripped) else DiagnosticStatus.OK
@@ -426,6 +432,9 @@ class SimNode(Node):
         msg.sweep = np.radians(tel.sweep_deg).tolist()
         msg.aero_force = [Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
                           for f in tel.aero_force]
+        # /clock first: a use_sim_time recorder then stamps this state with its own time.
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=stamp))
         self.state_pub.publish(msg)
         if self._rerun is not None:
             from .replay import log_state
@@ -440,7 +449,6 @@ class SimNode(Node):
         js.velocity = msg.joint_velocity
         js.effort = msg.joint_effort
         self.joint_pub.publish(js)
-        self.clock_pub.publish(Clock(clock=stamp))
 
     def close(self):
         """Called on shutdown: say how much was published (the recorder tests compare)."""
