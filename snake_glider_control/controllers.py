@@ -20,53 +20,94 @@ from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveG
 
 
 class ControllerNode(Node):
-    """Base: lazily builds the law for the n_links of the first state (or the parameter)."""
+    """Base: lazily builds the law for the n_links of the first state (or the parameter).
+
+    A state message never ends the node: one that is too large, names an n_links this law
+    cannot serve, has arrays that do not match its n_links or non-finite numbers is refused
+    and logged (at most every 5 s); any other exception in the callback is logged and
+    counted (common.guarded)."""
 
     mode = JointCommand.MODE_EFFORT
+    min_links = 2
+    #: Largest serialized state accepted, bytes: a ChainState of MAX_LINKS links is ~25 kB
+    #: (n+1 points and n forces of 24 bytes, seven float64 arrays of ~n, n-1 names).
+    MAX_STATE_BYTES = 1024 + common.MAX_LINKS * 400
 
     def __init__(self, name):
         super().__init__(name)
         self.declare_parameter("n_links", 0)  # 0: take it from the first state message
         n = self.get_parameter("n_links").value
-        if not isinstance(n, int) or (n != 0 and n < self.min_links):
+        if not isinstance(n, int) or (n != 0 and not self.min_links <= n <= common.MAX_LINKS):
             raise ModelInputError(f"parameter n_links must be 0 (from the state) or an integer "
-                                  f">= {self.min_links}, got {n!r}")
+                                  f"in {self.min_links}..{common.MAX_LINKS}, got {n!r}")
+        self.fixed_n = n
+        self.callback_errors = 0
+        self.refused = 0
         self.model = None
+        self._built = {}  # n -> (model, law, gait): a chain that changes n back is not rebuilt
         self.pub = self.create_publisher(JointCommand, common.COMMAND_TOPIC, 10)
-        self.create_subscription(ChainState, common.STATE_TOPIC, self._on_state, 10)
+        # Raw: the size is checked before rclpy builds Python lists of a huge message.
+        self.create_subscription(ChainState, common.STATE_TOPIC,
+                                 common.guarded(self, self._on_raw_state), 10, raw=True)
         if n:
             self._build(n)
 
-    min_links = 2
-
     def _build(self, n):
-        self.model = ChainModel(n)
-        self.build(self.model)
-        self.get_logger().info(f"{self.get_name()}: ready for n_links={n}")
+        if n not in self._built:
+            model = ChainModel(n)
+            self.build(model)  # sets self.law (effort laws) or self.gait (position law)
+            self._built[n] = (model, getattr(self, "law", None), getattr(self, "gait", None))
+            self.get_logger().info(f"{self.get_name()}: ready for n_links={n}")
+        self.model, self.law, self.gait = self._built[n]
+
+    def _refuse(self, reason):
+        self.refused += 1
+        self.get_logger().error(f"state refused: {reason}", throttle_duration_sec=5.0)
+
+    def _on_raw_state(self, raw):
+        if len(raw) > self.MAX_STATE_BYTES:
+            return self._refuse(f"{len(raw)} bytes, larger than any state of at most "
+                                f"{common.MAX_LINKS} links ({self.MAX_STATE_BYTES} bytes)")
+        from rclpy.serialization import deserialize_message
+
+        try:
+            msg = deserialize_message(raw, ChainState)
+        except Exception as exc:  # (pybind11 raises plain RuntimeError / TypeError here)
+            return self._refuse(f"cannot be deserialised ({type(exc).__name__})")
+        return self._on_state(msg)
 
     def _on_state(self, msg):
         if msg.status != ChainState.STATUS_RUNNING:
             return
-        if self.model is None:
+        n = int(msg.n_links)
+        if not self.min_links <= n <= common.MAX_LINKS:
+            return self._refuse(f"n_links={n}: {self.get_name()} needs "
+                                f"{self.min_links}..{common.MAX_LINKS}")
+        if self.model is None or n != self.model.n:
+            if self.fixed_n:
+                return self._refuse(f"n_links={n}, this controller's parameter n_links is "
+                                    f"{self.fixed_n}")
             try:
-                self._build(int(msg.n_links))
-            except ModelInputError as exc:
-                self.get_logger().error(str(exc), throttle_duration_sec=5.0)
-                return
-        if msg.n_links != self.model.n:
-            self.get_logger().error(f"state has n_links={msg.n_links}, this controller was "
-                                    f"built for {self.model.n}; rebuilding")
-            self._build(int(msg.n_links))
+                if self.model is not None:
+                    self.get_logger().warning(f"state has n_links={n}, this controller was "
+                                              f"built for {self.model.n}; rebuilding")
+                self._build(n)
+            except (ModelInputError, ValueError, np.linalg.LinAlgError) as exc:
+                return self._refuse(f"cannot build the law for n_links={n}: {exc}")
         t = common.msg_to_time(msg.header.stamp)
         cmd = JointCommand()
         cmd.header.stamp = msg.header.stamp
         cmd.mode = self.mode
         cmd.joint_names = list(self.model.joint_names)
         try:
+            # (make_state checks the array lengths against n_links and finiteness)
             self.fill(cmd, t, common.state_from_msg(self.model, msg))
         except ModelInputError as exc:
-            self.get_logger().error(f"state refused: {exc}", throttle_duration_sec=5.0)
-            return
+            return self._refuse(str(exc))
+        values = list(cmd.effort) + list(cmd.position) + list(cmd.velocity) + \
+            list(cmd.acceleration)
+        if not np.all(np.isfinite(values)):
+            return self._refuse("the law gives a non-finite command for this state")
         self.pub.publish(cmd)
 
 

@@ -109,9 +109,9 @@ def test_bad_commands_are_refused_counted_and_logged_once(tmp_path):
 
 
 @pytest.mark.parametrize("param, message", [
-    ("n_links:=1", "n_links must be an integer >= 2"),
-    ("rate_hz:=-5.0", "rate_hz must be a positive number"),
-    ("real_time_factor:=-0.5", "real_time_factor must be >= 0"),
+    ("n_links:=1", "n_links must be in 2..100"),
+    ("rate_hz:=-5.0", "rate_hz must be in 0.1..10000"),
+    ("real_time_factor:=-0.5", "real_time_factor must be in 0.001..1000 or 0"),
     ("coefficient_file:=/nonexistent/table.csv", "file not found"),
     ("n_links:=abc", "expecting type 'INTEGER'"),
 ])

@@ -130,31 +130,49 @@ class CoefficientTable:
         return np.rad2deg(self._grid_rad), self._cl_grid.copy(), self._cd_grid.copy()
 
     # ------------------------------------------------------------------ loading
+    #: Largest coefficient file read, bytes (a table of a few hundred rows is ~10 kB).
+    MAX_FILE_BYTES = 10_000_000
+
     @classmethod
     def from_csv(cls, path, **kwargs):
-        """Read a CSV with columns ``aoa_deg, cl, cd`` (``#`` comment lines allowed)."""
+        """Read a CSV with columns ``aoa_deg, cl, cd`` (``#`` comment lines allowed).
+
+        Errors name the file and the problem, never the file's content: the path may be
+        anybody's file (a parameter set over the network), so its lines are not echoed."""
         if not os.path.isfile(path):
-            raise ModelInputError(f"coefficient table: file not found: {path}")
+            raise ModelInputError(f"coefficient table: file not found (or not a regular "
+                                  f"file): {path}")
+        if os.path.getsize(path) > cls.MAX_FILE_BYTES:
+            raise ModelInputError(f"coefficient table {path}: larger than "
+                                  f"{cls.MAX_FILE_BYTES} bytes, not a coefficient table")
         rows = []
-        with open(path, newline="") as fh:
-            reader = csv.reader(line for line in fh if line.strip() and not line.startswith("#"))
-            header = next(reader, None)
-            if header is None:
-                raise ModelInputError(f"coefficient table {path}: file is empty")
-            names = [h.strip().lower() for h in header]
-            try:
-                cols = [names.index("aoa_deg"), names.index("cl"), names.index("cd")]
-            except ValueError:
-                raise ModelInputError(
-                    f"coefficient table {path}: header must name columns aoa_deg, cl, cd; "
-                    f"got {header}") from None
-            for lineno, row in enumerate(reader, start=2):
+        try:
+            with open(path, newline="", encoding="utf-8") as fh:
+                reader = csv.reader(line for line in fh
+                                    if line.strip() and not line.startswith("#"))
+                header = next(reader, None)
+                if header is None:
+                    raise ModelInputError(f"coefficient table {path}: file is empty")
+                names = [h.strip().lower() for h in header]
                 try:
-                    rows.append([float(row[c]) for c in cols])
-                except (ValueError, IndexError):
+                    cols = [names.index("aoa_deg"), names.index("cl"), names.index("cd")]
+                except ValueError:
                     raise ModelInputError(
-                        f"coefficient table {path}: row {lineno} is not three numbers: {row}"
-                    ) from None
+                        f"coefficient table {path}: the first line is not a header naming the "
+                        f"columns aoa_deg, cl, cd") from None
+                for lineno, row in enumerate(reader, start=2):
+                    try:
+                        rows.append([float(row[c]) for c in cols])
+                    except (ValueError, IndexError):
+                        raise ModelInputError(
+                            f"coefficient table {path}: row {lineno} is not three numbers "
+                            f"(aoa_deg, cl, cd)") from None
+        except UnicodeDecodeError:
+            raise ModelInputError(f"coefficient table {path}: not a UTF-8 text file") from None
+        except (OSError, csv.Error) as exc:
+            reason = getattr(exc, "strerror", None) or type(exc).__name__
+            raise ModelInputError(f"coefficient table {path}: cannot be read ({reason})") \
+                from None
         if not rows:
             raise ModelInputError(f"coefficient table {path}: no data rows")
         data = np.array(rows)

@@ -27,6 +27,10 @@ JOINT_STATES_TOPIC = "joint_states"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
 
+#: Largest chain the nodes accept (simulator start-up, parameters, reset service, state
+#: messages to controllers): bounds memory and the time of one step (~2 ms of RK4 at 100).
+MAX_LINKS = 100
+
 
 def time_to_msg(t_s):
     from builtin_interfaces.msg import Time
@@ -80,17 +84,89 @@ def spin_until_shutdown(node):
         rclpy.try_shutdown()
 
 
+def guarded(node, callback, parameters=False):
+    """``callback`` wrapped so that an unexpected exception is logged (throttled) and counted
+    in ``node.callback_errors`` instead of ending the node: no message, service call or
+    parameter change may kill it. A service answers success=False with the error; a
+    parameter callback refuses the change. Errors during shutdown still propagate."""
+    import functools
+
+    @functools.wraps(callback)
+    def wrapper(*args):
+        try:
+            return callback(*args)
+        except Exception as exc:
+            if not node.context.ok():
+                raise  # the requested shutdown (spin_until_shutdown handles it)
+            node.callback_errors = getattr(node, "callback_errors", 0) + 1
+            text = f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+            node.get_logger().error(f"{callback.__name__} failed ({text}); the node goes on",
+                                    throttle_duration_sec=5.0)
+            if parameters:
+                from rcl_interfaces.msg import SetParametersResult
+
+                return SetParametersResult(successful=False, reason=f"internal error: {text}")
+            if len(args) == 2 and hasattr(args[1], "success"):  # a service's response
+                args[1].success = False
+                args[1].message = f"internal error: {text}"
+                return args[1]
+            return None
+
+    return wrapper
+
+
+def _params_file_error(argv):
+    """A one-line reason if a ``--params-file`` argument names a missing or malformed YAML
+    file (rcl's own error names neither the problem's line nor the file clearly), else None."""
+    import yaml
+
+    args = list(argv or [])
+    for i, arg in enumerate(args):
+        if arg != "--params-file" or i + 1 >= len(args):
+            continue
+        path = args[i + 1]
+        if not os.path.isfile(path):
+            return f"--params-file {path}: file not found (or not a regular file)"
+        try:
+            with open(path, encoding="utf-8") as fh:
+                data = yaml.safe_load(fh)
+        except (OSError, UnicodeDecodeError) as exc:
+            return f"--params-file {path}: cannot be read ({type(exc).__name__})"
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            return f"--params-file {path}: not valid YAML{where}"
+        if not isinstance(data, dict) or not all(
+                isinstance(v, dict) and isinstance(v.get("ros__parameters", {}), dict)
+                for v in data.values()):
+            return (f"--params-file {path}: must map node names to "
+                    "{ros__parameters: {name: value}}")
+    return None
+
+
 def run_node(node_factory, argv=None):
     """Init rclpy, build the node (a one-line error and exit 2 on bad parameters), spin."""
     import rclpy
     from rclpy.exceptions import ParameterException
+    from rclpy.impl.implementation_singleton import rclpy_implementation
 
     from snake_glider_sim.model import ModelInputError
 
-    rclpy.init(args=argv if argv is not None else sys.argv)
+    args = argv if argv is not None else sys.argv
+    problem = _params_file_error(args)
+    if problem is None:
+        try:
+            rclpy.init(args=args)
+        except rclpy_implementation.RCLError as exc:
+            # (e.g. a params file that is YAML but not rcl's layout); rcl's own text carries
+            # source locations of the wheel's build, cut off at the first " at /".
+            problem = " ".join(str(exc).split(", at /")[0].split())
+    if problem is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     try:
         node = node_factory()
-    except (ModelInputError, ValueError, ParameterException, TypeError) as exc:
+    except (ModelInputError, ValueError, ParameterException, TypeError, OSError) as exc:
         # One line, no traceback: a bad parameter is the user's input, not our bug.
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         rclpy.try_shutdown()

@@ -14,7 +14,9 @@ Topics (relative names): publishes ``state`` (snake_glider_msgs/ChainState),
 from __future__ import annotations
 
 import math
+import os
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,63 +38,182 @@ from snake_glider_sim.model import (ChainModel, ModelInputError, Parameters,  # 
 from snake_glider_sim.model.simulate import (DIVERGENCE_ANGLE_DEG,  # noqa: E402
                                              passive_initial_state, rk4_step)
 
-#: Parameters: name -> (default, description). Validated in _validate.
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: its default, meaning, allowed values and when a change takes effect.
+
+    Numbers must be finite and lie in lo..hi (``zero`` also allows exactly 0, a special
+    value outside that range); strings in ``choices`` if given. ``runtime``: None = a change
+    through set_parameters takes effect at once; NEXT_RESET = it is stored and used at the
+    next reset; any other string = the change is refused with that reason. The same rules
+    check start-up values, params files, set_parameters and the reset service's fields.
+    """
+
+    default: object
+    description: str
+    lo: float = None
+    hi: float = None
+    zero: bool = False
+    choices: tuple = ()
+    runtime: str = None
+
+
+NEXT_RESET = "next reset"
+#: Wall-clock period of the publish timer, 1 / (rate_hz * real_time_factor), must lie in this
+#: range (s): below it the timer cannot keep up anyway, above it the node looks dead.
+WALL_PERIOD_RANGE_S = (1e-6, 3600.0)
+#: Most RK4 steps per publish period (1/rate_hz / step_dt): one timer tick must stay short.
+MAX_SUBSTEPS = 10000
+#: Most publish periods one call of the step service may advance (each takes up to ~20 ms of
+#: wall time at MAX_LINKS; all other callbacks wait meanwhile). Call again for more.
+MAX_STEP_PERIODS = 1000
+_RESTART = "cannot change at run time; restart the simulator with the new value"
+
 PARAMETERS = {
-    "n_links": (3, "number of links (>= 2)"),
-    "rate_hz": (100.0, "state publish rate in sim time, Hz (> 0)"),
-    "step_dt": (0.001, "fixed RK4 integration step, s (> 0, <= 1/rate_hz)"),
-    "real_time_factor": (1.0, "sim seconds per wall second; 0 = as fast as possible"),
-    "wait_for_command": (True, "hold the initial state (time stopped) until the first command"),
-    "min_subscribers": (0, "publish nothing until the state topic has this many subscribers"),
-    "end_time_s": (0.0, "stop integrating and publishing at this sim time, s (0: never)"),
-    "lockstep": (False, "wait for a command stamped with the current state before each step"),
-    "command_mode": ("effort", "'effort' (joint torques) or 'position' (prescribed shape)"),
-    "command_timeout_s": (0.5, "watchdog: wall seconds without a command before the safe state"),
-    "max_effort": (0.05, "|joint torque| limit, N m; larger commands are clamped"),
-    "initial_condition": ("perturbed", "'perturbed', 'fixed_point' or 'passive' (fig. 8D)"),
-    "phi_i_deg": (30.0, "initial roll offset of link 1 from the fixed point, deg"),
-    "psi_i_deg": (40.0, "initial pitch offset of link 1 from the fixed point, deg"),
-    "velocity_deviation": (0.02, "initial velocity scale - 1 (0.02 = 2 %)"),
-    "passive_frequency_hz": (1.6, "gait frequency for the 'passive' initial shape, Hz"),
-    "divergence_deg": (DIVERGENCE_ANGLE_DEG, "|phi| or |psi| at which the chain has toppled"),
-    "on_divergence": ("freeze", "'freeze' (stop integrating) or 'reset'"),
-    "rerun_rrd": ("", "log the run live to this Rerun .rrd file (empty: off)"),
-    "coefficient_file": ("", "CSV of aoa_deg, cl, cd (empty: Holden et al. 2014 Re 13000)"),
-    "publish_clock": (True, "publish sim time on /clock; false for a second simulator on the "
-                            "same domain, which then relies on another sim's clock or none"),
+    "n_links": Spec(3, "number of links", 2, common.MAX_LINKS,
+                    runtime="n_links cannot change at run time; use the reset service with "
+                            "n_links"),
+    "rate_hz": Spec(100.0, "state publish rate in sim time, Hz", 0.1, 10000.0),
+    "step_dt": Spec(0.001, "fixed RK4 integration step, s (<= 1/rate_hz, at most "
+                           f"{MAX_SUBSTEPS} steps per period)", 1e-6, 1.0),
+    "real_time_factor": Spec(1.0, "sim seconds per wall second; 0 = as fast as possible "
+                                  "(wall period 1/(rate_hz*real_time_factor) within "
+                                  f"{WALL_PERIOD_RANGE_S[0]:g}..{WALL_PERIOD_RANGE_S[1]:g} s)",
+                             1e-3, 1000.0, zero=True),
+    "wait_for_command": Spec(True, "hold the initial state (time stopped) until the first "
+                                   "command"),
+    "min_subscribers": Spec(0, "publish nothing until the state topic has this many "
+                               "subscribers", 0, 1000),
+    "end_time_s": Spec(0.0, "stop integrating and publishing at this sim time, s (0: never)",
+                       0.0, 1e9),
+    "lockstep": Spec(False, "wait for a command stamped with the current state before each "
+                            "step"),
+    "command_mode": Spec("effort", "'effort' (joint torques) or 'position' (prescribed shape)",
+                         choices=("effort", "position"),
+                         runtime="command_mode " + _RESTART + " (the held command is for the "
+                                 "other mode)"),
+    "command_timeout_s": Spec(0.5, "watchdog: wall seconds without a command before the safe "
+                                   "state", 1e-3, 3600.0),
+    "max_effort": Spec(0.05, "|joint torque| limit, N m; larger commands are clamped",
+                       1e-9, 100.0),
+    "initial_condition": Spec("perturbed", "'perturbed', 'fixed_point' or 'passive' (fig. 8D); "
+                                           "a change applies at the next automatic reset",
+                              choices=("perturbed", "fixed_point", "passive"),
+                              runtime=NEXT_RESET),
+    "phi_i_deg": Spec(30.0, "initial roll offset of link 1 from the fixed point, deg",
+                      -85.0, 85.0, runtime=NEXT_RESET),
+    "psi_i_deg": Spec(40.0, "initial pitch offset of link 1 from the fixed point, deg",
+                      -85.0, 85.0, runtime=NEXT_RESET),
+    "velocity_deviation": Spec(0.02, "initial velocity scale - 1 (0.02 = 2 %)", -0.9, 10.0,
+                               runtime=NEXT_RESET),
+    "passive_frequency_hz": Spec(1.6, "gait frequency for the 'passive' initial shape, Hz",
+                                 0.01, 20.0, runtime=NEXT_RESET),
+    "divergence_deg": Spec(DIVERGENCE_ANGLE_DEG, "|phi| or |psi| at which the chain has "
+                                                 "toppled, deg", 1.0, 90.0),
+    "on_divergence": Spec("freeze", "'freeze' (stop integrating) or 'reset'",
+                          choices=("freeze", "reset")),
+    "rerun_rrd": Spec("", "log the run live to this Rerun .rrd file (empty: off)",
+                      runtime="rerun_rrd " + _RESTART),
+    "coefficient_file": Spec("", "CSV of aoa_deg, cl, cd (empty: Holden et al. 2014 Re 13000); "
+                                 "a change applies at the next reset", runtime=NEXT_RESET),
+    "publish_clock": Spec(True, "publish sim time on /clock; false for a second simulator on "
+                                "the same domain, which then relies on another sim's clock or "
+                                "none", runtime="publish_clock " + _RESTART),
 }
+#: Longest string parameter, characters (a path).
+MAX_STRING = 4096
+
+
+def _show(value):
+    """repr of a value for an error message, cut short (a parameter may be megabytes)."""
+    r = repr(value)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+def check_value(name, value, what="parameter"):
+    """``value`` if it is allowed for ``name`` by PARAMETERS, else ModelInputError naming
+    ``what name``, the rule and the value."""
+    spec = PARAMETERS[name]
+    d = spec.default
+    if isinstance(d, bool):
+        if not isinstance(value, bool):
+            raise ModelInputError(f"{what} {name} must be true or false, got {_show(value)}")
+    elif isinstance(d, (int, float)):
+        integer = isinstance(d, int)
+        if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+            kind = "an integer" if integer else "a number"
+            raise ModelInputError(f"{what} {name} must be {kind}, got {_show(value)}")
+        rng = f"{spec.lo:g}..{spec.hi:g}" + (" or 0" if spec.zero else "")
+        ok = math.isfinite(value) and (spec.lo <= value <= spec.hi or
+                                       (spec.zero and value == 0))
+        if not ok:
+            raise ModelInputError(f"{what} {name} must be in {rng}, got {_show(value)}")
+    elif isinstance(d, str):
+        if not isinstance(value, str):
+            raise ModelInputError(f"{what} {name} must be a string, got {_show(value)}")
+        if spec.choices and value not in spec.choices:
+            raise ModelInputError(f"{what} {name} must be one of {spec.choices}, "
+                                  f"got {_show(value)}")
+        if len(value) > MAX_STRING or "\0" in value:
+            raise ModelInputError(f"{what} {name} must be a path of at most {MAX_STRING} "
+                                  f"characters without NUL")
+    return value
+
+
+def validate(cfg):
+    """Check every parameter of ``cfg`` and the rules between them; a checked copy."""
+    for name in PARAMETERS:
+        check_value(name, cfg[name])
+    period = 1.0 / cfg["rate_hz"]
+    if cfg["step_dt"] > period * (1 + 1e-9):
+        raise ModelInputError(f"parameter step_dt ({cfg['step_dt']:g} s) must not exceed the "
+                              f"publish period 1/rate_hz ({period:g} s)")
+    if period / cfg["step_dt"] > MAX_SUBSTEPS * (1 + 1e-9):
+        raise ModelInputError(f"parameter step_dt ({cfg['step_dt']:g} s) must be at least "
+                              f"1/rate_hz / {MAX_SUBSTEPS} ({period / MAX_SUBSTEPS:g} s): at "
+                              f"most {MAX_SUBSTEPS} RK4 steps per publish period")
+    rtf = cfg["real_time_factor"]
+    if rtf > 0:
+        wall = period / rtf
+        lo, hi = WALL_PERIOD_RANGE_S
+        if not lo <= wall <= hi:
+            raise ModelInputError(
+                f"parameters rate_hz and real_time_factor give a wall-clock publish period "
+                f"1/(rate_hz * real_time_factor) = {wall:g} s outside {lo:g}..{hi:g} s")
+    return dict(cfg)
 
 
 class SimNode(Node):
     def __init__(self):
         super().__init__("sim")
-        for name, (default, desc) in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        self.cfg = self._validate({name: self.get_parameter(name).value for name in PARAMETERS})
+        from rcl_interfaces.msg import ParameterDescriptor
+
+        for name, spec in PARAMETERS.items():
+            self.declare_parameter(name, spec.default,
+                                   ParameterDescriptor(description=spec.description))
+        self.cfg = validate({name: self.get_parameter(name).value for name in PARAMETERS})
         self._params = self._make_params(self.cfg["coefficient_file"])
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.callback_errors = 0
+        self.add_on_set_parameters_callback(
+            common.guarded(self, self._on_set_parameters, parameters=True))
 
         self.state_pub = self.create_publisher(ChainState, common.STATE_TOPIC, 10)
         self.joint_pub = self.create_publisher(JointState, common.JOINT_STATES_TOPIC, 10)
         # One /clock per domain: a second simulator must not publish it (two clocks jump).
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, 10)
                           if self.cfg["publish_clock"] else None)
-        self.create_subscription(JointCommand, common.COMMAND_TOPIC, self._on_command, 10)
-        self.create_service(Reset, "reset", self._on_reset)
-        self.create_service(Trigger, "pause", self._on_pause)
-        self.create_service(Trigger, "resume", self._on_resume)
-        self.create_service(Step, "step", self._on_step)
+        # Raw (serialized) commands: the size is checked before rclpy builds Python lists
+        # of a possibly enormous message (see _on_raw_command).
+        self.create_subscription(JointCommand, common.COMMAND_TOPIC,
+                                 common.guarded(self, self._on_raw_command), 10, raw=True)
+        self.create_service(Reset, "reset", common.guarded(self, self._on_reset))
+        self.create_service(Trigger, "pause", common.guarded(self, self._on_pause))
+        self.create_service(Trigger, "resume", common.guarded(self, self._on_resume))
+        self.create_service(Step, "step", common.guarded(self, self._on_step))
 
         self._rerun = None
         if self.cfg["rerun_rrd"]:
-            import rerun as rr
-
-            from .replay import send_blueprint
-
-            self._rerun = rr.RecordingStream("snake_glider_sim")
-            self._rerun.save(self.cfg["rerun_rrd"])
-            send_blueprint(self._rerun)
-            self._rerun_trail = []
+            self._open_rerun(self.cfg["rerun_rrd"])
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS_TOPIC, 10)
@@ -100,7 +221,8 @@ class SimNode(Node):
         self._warned = set()
         self.accepted = 0
         self.watchdog_trips = 0
-        self.create_timer(1.0, self._publish_diagnostics)  # wall time, like diagnostic_updater
+        # wall time, like diagnostic_updater
+        self.create_timer(1.0, common.guarded(self, self._publish_diagnostics))
         self.paused = False
         self.published = 0
         self._last_publish_wall = -math.inf
@@ -115,41 +237,25 @@ class SimNode(Node):
             f"{', lockstep' if self.cfg['lockstep'] else ''}")
 
     # ------------------------------------------------------------------ configuration
-    @staticmethod
-    def _validate(cfg):
-        def positive(name):
-            v = cfg[name]
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ModelInputError(f"parameter {name} must be a positive number, got {v!r}")
+    def _open_rerun(self, path):
+        # Checked first: rerun's own failure on a bad path is a traceback from another thread.
+        where = os.path.dirname(os.path.abspath(path))
+        if os.path.isdir(path) or not os.path.isdir(where) or not os.access(where, os.W_OK) \
+                or (os.path.exists(path) and not os.access(path, os.W_OK)):
+            raise ModelInputError(f"parameter rerun_rrd: cannot write {path} (not a writable "
+                                  f"file in an existing, writable directory)")
+        import rerun as rr
 
-        if not isinstance(cfg["n_links"], int) or cfg["n_links"] < 2:
-            raise ModelInputError(f"parameter n_links must be an integer >= 2, "
-                                  f"got {cfg['n_links']!r}")
-        for name in ("rate_hz", "step_dt", "command_timeout_s", "max_effort", "divergence_deg"):
-            positive(name)
-        if not isinstance(cfg["min_subscribers"], int) or cfg["min_subscribers"] < 0:
-            raise ModelInputError("parameter min_subscribers must be an integer >= 0")
-        if not isinstance(cfg["end_time_s"], (int, float)) or not cfg["end_time_s"] >= 0:
-            raise ModelInputError("parameter end_time_s must be >= 0 (0: never)")
-        rtf = cfg["real_time_factor"]
-        if not isinstance(rtf, (int, float)) or not math.isfinite(rtf) or rtf < 0:
-            raise ModelInputError(f"parameter real_time_factor must be >= 0 (0 = as fast as "
-                                  f"possible), got {rtf!r}")
-        if cfg["step_dt"] > 1.0 / cfg["rate_hz"] + 1e-12:
-            raise ModelInputError(f"parameter step_dt ({cfg['step_dt']} s) must not exceed the "
-                                  f"publish period 1/rate_hz ({1.0 / cfg['rate_hz']} s)")
-        choices = {"command_mode": ("effort", "position"),
-                   "initial_condition": ("perturbed", "fixed_point", "passive"),
-                   "on_divergence": ("freeze", "reset")}
-        for name, allowed in choices.items():
-            if cfg[name] not in allowed:
-                raise ModelInputError(f"parameter {name} must be one of {allowed}, "
-                                      f"got {cfg[name]!r}")
-        for name in ("phi_i_deg", "psi_i_deg", "velocity_deviation", "passive_frequency_hz"):
-            v = cfg[name]
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ModelInputError(f"parameter {name} must be a finite number, got {v!r}")
-        return dict(cfg)
+        from .replay import send_blueprint
+
+        self._rerun = rr.RecordingStream("snake_glider_sim")
+        try:
+            self._rerun.save(path)
+        except Exception as exc:  # rerun's error types are not part of its API
+            raise ModelInputError(f"parameter rerun_rrd: cannot write {path} "
+                                  f"({type(exc).__name__})") from None
+        send_blueprint(self._rerun)
+        self._rerun_trail = []
 
     @staticmethod
     def _make_params(path):
@@ -157,20 +263,30 @@ class SimNode(Node):
             return Parameters()
         from snake_glider_sim.model import CoefficientTable
 
-        return Parameters(coefficient_table=CoefficientTable.from_csv(path))
+        try:
+            return Parameters(coefficient_table=CoefficientTable.from_csv(path))
+        except ModelInputError as exc:
+            raise ModelInputError(f"parameter coefficient_file: {exc}") from None
 
     def _on_set_parameters(self, params):
         new = dict(self.cfg)
         for p in params:
             if p.name not in PARAMETERS:
-                continue
+                continue  # (use_sim_time and the like: rclpy's business)
+            runtime = PARAMETERS[p.name].runtime
+            if p.value != self.cfg[p.name] and runtime not in (None, NEXT_RESET):
+                return SetParametersResult(successful=False, reason=runtime)
             new[p.name] = p.value
         try:
-            new = self._validate(new)
+            new = validate(new)
+            params_obj = self._params
             if new["coefficient_file"] != self.cfg["coefficient_file"]:
-                self._params = self._make_params(new["coefficient_file"])
+                params_obj = self._make_params(new["coefficient_file"])
+                # The table must admit a glide for the current n, or the next reset would fail.
+                ChainModel(self.model.n, params_obj).fixed_point()
         except ModelInputError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        self._params = params_obj  # used by reset_simulation: applies at the next reset
         restart_timer = (new["rate_hz"], new["real_time_factor"]) != \
             (self.cfg["rate_hz"], self.cfg["real_time_factor"])
         self.cfg = new
@@ -183,8 +299,8 @@ class SimNode(Node):
             self.destroy_timer(self._timer)
         period = 1.0 / self.cfg["rate_hz"]
         rtf = self.cfg["real_time_factor"]
-        wall = period / rtf if rtf > 0 else 0.0
-        self._timer = self.create_timer(max(wall, 1e-5), self._on_timer)
+        wall = period / rtf if rtf > 0 else 0.0  # (validate bounds it: 1e-6 s .. 1 h)
+        self._timer = self.create_timer(max(wall, 1e-5), common.guarded(self, self._on_timer))
 
     # ------------------------------------------------------------------ simulation state
     def reset_simulation(self, n_links, initial_condition, phi_i_deg=None, psi_i_deg=None,
@@ -219,11 +335,19 @@ class SimNode(Node):
         self.last_command_stamp = -math.inf
         self.watchdog_tripped = False
         self.joint_index = {name: i for i, name in enumerate(model.joint_names)}
+        self._good_x = x  # the last state known to give a finite message (the freeze point)
+        self._failure_logged = False
+        n_j = model.n_joints
+        # Largest serialized command a valid one can be (CDR: header with a frame_id of up to
+        # ~500 bytes, the model's joint names, four float64 arrays of n_j): anything larger
+        # has too many names or values and is refused unread.
+        self.max_command_bytes = 1024 + n_j * (16 + max(map(len, model.joint_names))) \
+            + 4 * (16 + 8 * n_j)
 
     # ------------------------------------------------------------------ commands
     #: Kinds of refused (or clamped) commands, counted on the diagnostics topic.
     REFUSALS = ("wrong_joint_count", "unknown_joint_names", "non_finite", "wrong_mode",
-                "out_of_order_stamp", "effort_clamped")
+                "out_of_order_stamp", "effort_clamped", "oversized", "malformed")
 
     def _refuse(self, kind, detail):
         """Count a bad command; log each kind once (then only on the diagnostics topic)."""
@@ -233,6 +357,21 @@ class SimNode(Node):
             verb = "clamped" if kind == "effort_clamped" else "refused"
             self.get_logger().warning(f"command {verb} ({kind}): {detail}; further ones are "
                                       f"counted on '{common.DIAGNOSTICS_TOPIC}', not logged")
+
+    def _on_raw_command(self, raw):
+        """Size first, then deserialise: a command with a million names would otherwise cost
+        seconds of callback time and hundreds of MiB before it could be refused."""
+        if len(raw) > self.max_command_bytes:
+            return self._refuse("oversized", f"{len(raw)} bytes, more than any valid command "
+                                f"for {self.model.n_joints} joints ({self.max_command_bytes} "
+                                "bytes): too many joint names or values")
+        from rclpy.serialization import deserialize_message
+
+        try:
+            msg = deserialize_message(raw, JointCommand)
+        except Exception as exc:  # (pybind11 raises plain RuntimeError / TypeError here)
+            return self._refuse("malformed", f"cannot be deserialised ({type(exc).__name__})")
+        return self._on_command(msg)
 
     def _on_command(self, msg):
         n_j = self.model.n_joints
@@ -301,7 +440,8 @@ class SimNode(Node):
         values = {"accepted": self.accepted, **self.refused,
                   "watchdog_trips": self.watchdog_trips,
                   "status": {0: "running", 1: "diverged", 2: "paused", 3: "failed"}[self.status],
-                  "sim_time_s": f"{self.t:.3f}", "published_states": self.published}
+                  "sim_time_s": f"{self.t:.3f}", "published_states": self.published,
+                  "callback_errors": self.callback_errors}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray()
         arr.header.stamp = common.time_to_msg(self.t)
@@ -362,6 +502,8 @@ class SimNode(Node):
         return round(self.t / period + 1.0) * period
 
     def advance(self, periods):
+        """Integrate ``periods`` publish periods; True if it stopped early (toppled, reset by
+        on_divergence, or failed)."""
         period = 1.0 / self.cfg["rate_hz"]
         n_sub = max(1, int(round(period / self.cfg["step_dt"])))
         dt = period / n_sub
@@ -380,7 +522,8 @@ class SimNode(Node):
                     self.status = ChainState.STATUS_FAILED
                     self.get_logger().error(f"integration failed at t = {self.t:.3f} s "
                                             "(non-finite state); state frozen")
-                    return
+                    self._failure_logged = True
+                    return True
             self.x = x
             self.t = self._next_time(period)
             self.steps += 1
@@ -392,15 +535,27 @@ class SimNode(Node):
                     self.reset_simulation(self.model.n, self.cfg["initial_condition"])
                 else:
                     self.status = ChainState.STATUS_DIVERGED
-                return
+                return True
+        return False
 
-    def publish(self):
-        m, x = self.model, self.x
-        tel = m.telemetry(x)
+    def _state_message(self, x):
+        """The ChainState for state ``x`` at the current time, or None if any number in it
+        would be non-finite (or its telemetry cannot be computed)."""
+        m = self.model
+        try:
+            tel = m.telemetry(x)
+            effort = self.effort if self.cfg["command_mode"] == "effort" \
+                else m.prescribed_torque(x, self.shape_cmd[2])
+        except (ModelInputError, ValueError, FloatingPointError, ZeroDivisionError):
+            return None
+        numbers = [x, tel.quaternion, tel.roll_pitch_yaw_deg, tel.com_velocity,
+                   tel.joint_position, tel.joint_velocity, effort, tel.link_points,
+                   tel.angle_of_attack_deg, tel.sweep_deg, tel.aero_force]
+        if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in numbers):
+            return None
         s = m.slices
-        stamp = common.time_to_msg(self.t)
         msg = ChainState()
-        msg.header.stamp = stamp
+        msg.header.stamp = common.time_to_msg(self.t)
         msg.header.frame_id = "world"
         msg.status = ChainState.STATUS_PAUSED if (self.paused and self.status ==
                                                   ChainState.STATUS_RUNNING) else self.status
@@ -421,10 +576,6 @@ class SimNode(Node):
         msg.shape_rate = x[s["theta_dot"]].tolist()
         msg.joint_position = tel.joint_position.tolist()
         msg.joint_velocity = tel.joint_velocity.tolist()
-        if self.cfg["command_mode"] == "effort":
-            effort = self.effort
-        else:
-            effort = m.prescribed_torque(x, self.shape_cmd[2])
         msg.joint_effort = [float(v) for v in effort]
         msg.link_points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
                            for p in tel.link_points]
@@ -432,6 +583,25 @@ class SimNode(Node):
         msg.sweep = np.radians(tel.sweep_deg).tolist()
         msg.aero_force = [Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
                           for f in tel.aero_force]
+        return msg
+
+    def publish(self):
+        msg = self._state_message(self.x)
+        if msg is None:
+            # The README promises that no non-finite number is ever published: freeze at the
+            # last state that gave a finite message and report FAILED.
+            self.status = ChainState.STATUS_FAILED
+            if not self._failure_logged:
+                self._failure_logged = True
+                self.get_logger().error(f"state at t = {self.t:.3f} s has a non-finite value: "
+                                        "status FAILED, last finite state frozen until reset")
+            self.x = self._good_x
+            msg = self._state_message(self.x)
+            if msg is None:
+                return  # (cannot happen for a checked initial state; never publish NaN)
+            msg.status = ChainState.STATUS_FAILED
+        self._good_x = self.x
+        stamp = msg.header.stamp
         # /clock first: a use_sim_time recorder then stamps this state with its own time.
         if self.clock_pub is not None:
             self.clock_pub.publish(Clock(clock=stamp))
@@ -460,15 +630,18 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ services
     def _on_reset(self, request, response):
-        n = request.n_links or self.model.n
         try:
+            # Same rules as the parameters of the same names (n_links 0: keep the current n).
+            n = request.n_links and check_value("n_links", int(request.n_links), "reset:")
+            n = n or self.model.n
             if request.to_fixed_point:
                 self.reset_simulation(n, "fixed_point")
             else:
-                self.reset_simulation(n, "perturbed", request.phi_i_deg, request.psi_i_deg,
-                                      request.velocity_deviation)
+                args = [check_value(name, getattr(request, name), "reset:")
+                        for name in ("phi_i_deg", "psi_i_deg", "velocity_deviation")]
+                self.reset_simulation(n, "perturbed", *args)
         except ModelInputError as exc:
-            response.success, response.message = False, str(exc)
+            response.success, response.message = False, f"reset refused: {exc}"
             return response
         response.success = True
         response.message = f"reset: n_links={self.model.n}"
@@ -486,15 +659,30 @@ class SimNode(Node):
         return response
 
     def _on_step(self, request, response):
+        n = request.steps
+        response.success = False
         if not self.paused:
-            response.success, response.message = False, "step needs a paused simulator"
+            response.message = "step needs a paused simulator"
         elif self.status != ChainState.STATUS_RUNNING:
-            response.success, response.message = False, "the chain has diverged: reset first"
+            response.message = "the chain has diverged (or failed): reset first"
+        elif n > MAX_STEP_PERIODS:
+            # One call blocks every other callback: bounded, call again for more.
+            response.message = (f"step: steps must be at most {MAX_STEP_PERIODS} per call, "
+                                f"got {n}; call again for more")
         else:
-            for _ in range(request.steps):
-                self.advance(1)
+            done = 0
+            while done < n:
+                stopped = self.advance(1)
+                done += 1
                 self.publish()
-            response.success, response.message = True, f"t = {self.t:.3f} s"
+                if stopped or self.status != ChainState.STATUS_RUNNING:
+                    break
+            if done < n or self.status != ChainState.STATUS_RUNNING:
+                what = {ChainState.STATUS_FAILED: "failed"}.get(self.status, "diverged")
+                response.message = (f"stopped: the chain {what} after {done} of {n} steps, "
+                                    f"t = {self.t:.3f} s; reset first")
+            else:
+                response.success, response.message = True, f"t = {self.t:.3f} s"
         response.step = self.steps
         return response
 
