@@ -25,10 +25,12 @@ def ros_env(domain):
     return env
 
 
-def start(package, exe, params, domain, log_path):
+def start(package, exe, params, domain, log_path, ros_args=()):
+    """``ros2 run package exe --ros-args -p k:=v ... *ros_args`` (e.g. ``("-r", "__ns:=/r1")``)."""
     cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", package, exe, "--ros-args"]
     for k, v in params.items():
         cmd += ["-p", f"{k}:={v}"]
+    cmd += list(ros_args)
     log = open(log_path, "w")
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=ros_env(domain),
                             cwd=REPO)
@@ -43,6 +45,12 @@ def stop(proc, sig=signal.SIGINT, timeout=20):
             proc.kill()
             proc.wait()
     return proc.returncode
+
+
+def bag_mcap(folder):
+    """The MCAP file of a bag folder written by ``record`` (``<folder>/<name>_0.mcap``)."""
+    folder = os.fspath(folder)
+    return os.path.join(folder, os.path.basename(os.path.normpath(folder)) + "_0.mcap")
 
 
 def published_count(sim_log):

@@ -1,14 +1,27 @@
 """The recorder node: ``ros2 run snake_glider_sim record``.
 
-Subscribes to the stack's topics as raw CDR and writes MCAP in rosbag2's layout: profile
-``ros2``, message encoding ``cdr``, schema encoding ``ros2msg`` with the full .msg text and
-its dependencies, the offered QoS in each channel's metadata, and the run's parameters as
-MCAP metadata (``snake_glider_run``). The file is finished (summary, statistics) on SIGINT
-or SIGTERM. Messages are written in chunks of ``chunk_size`` bytes, so a SIGKILL loses at most
-the last unfinished chunk (plus the summary, which readers rebuild).
+Writes a rosbag2 bag as ``ros2 bag record -s mcap`` does: a folder ``OUTPUT/`` holding
+``OUTPUT_0.mcap`` and ``metadata.yaml`` (version 9: topics with types, the publishers'
+offered QoS, serialization format, counts, start and duration, compression none). In the
+MCAP: profile ``ros2``, message encoding ``cdr``, schema encoding ``ros2msg`` with the .msg
+text and its dependencies spelled as rosbag2 spells them (``MSG: std_msgs/Header``), channel
+metadata ``offered_qos_profiles`` and ``topic_type_hash``, and the metadata records
+``rosbag2`` (the metadata.yaml text) and ``snake_glider_run`` (the run's parameters, message
+counts, dropped states). The bag is finished on SIGINT or SIGTERM; messages are written in
+chunks of ``chunk_size`` bytes, so a SIGKILL loses at most the unfinished chunk and the
+metadata.yaml (replay reads such a folder front to back).
+
+Time: like ``ros2 bag record --use-sim-time``, with ``-p use_sim_time:=true`` the log time of
+each message is the node's clock driven by ``/clock``, so a run faster than real time is
+stored (and plays) on the simulation timeline; the publish time is the sender's timestamp.
+
+Outputs are never overwritten by accident: an existing ``output`` is refused unless
+``overwrite:=true``; the default name ``bags/rosbag2_YYYY_MM_DD-HH_MM_SS`` is created
+exclusively, with ``_2``, ``_3``, ... appended when two recorders start in the same second.
 
 Dropped messages: the simulator numbers its states (``ChainState.step``); the recorder counts
-gaps in that sequence and reports them in the log and the metadata (``dropped_states``).
+gaps in that sequence per publisher (by publisher GID, so two simulators on one topic do not
+look like gaps of each other) and reports them in the log and the metadata.
 """
 from __future__ import annotations
 
@@ -16,6 +29,7 @@ import datetime
 import json
 import os
 import re
+import shutil
 import struct
 import sys
 
@@ -35,24 +49,39 @@ DEFAULT_TOPICS = {
 }
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"}
+#: The recorder's own subscription: reliable, deep enough for a burst of a lockstep run.
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-QOS_YAML = ("- history: 1\n  depth: 1000\n  reliability: 1\n  durability: 2\n"
-            "  deadline:\n    sec: 0\n    nsec: 0\n  lifespan:\n    sec: 0\n    nsec: 0\n"
-            "  liveliness: 1\n  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n"
-            "  avoid_ros_namespace_conventions: false\n")
+#: rosbag2's metadata format written here (Jazzy and Kilted write 9).
+BAG_VERSION = 9
+
+#: Set when writing failed; main() then exits non-zero (the bag is incomplete).
+_WRITE_FAILED = []
+
+
+class RecordError(ValueError):
+    """A bad parameter or an output that cannot be written; the message says which."""
+
+
+# ----------------------------------------------------------------------------- schemas
+def _share(pkg):
+    from ament_index_python.packages import get_package_share_directory
+
+    return get_package_share_directory(pkg)
 
 
 def _msg_text(ros_type):
     pkg, _, name = ros_type.split("/")
-    from ament_index_python.packages import get_package_share_directory
-
-    path = os.path.join(get_package_share_directory(pkg), "msg", name + ".msg")
-    with open(path) as fh:
+    with open(os.path.join(_share(pkg), "msg", name + ".msg")) as fh:
         return fh.read()
 
 
 def _dependencies(ros_type, text):
+    """(canonical ``pkg/msg/Type``, name as rosbag2 writes it after ``MSG:``) per field type.
+
+    rosbag2 (LocalMessageDefinitionSource) writes the dependency's name as the field type is
+    spelled in the .msg text (``std_msgs/Header``), a same-package type without a slash with
+    its package in front; Foxglove's and Rerun's parsers match that name literally."""
     pkg = ros_type.split("/")[0]
     deps = []
     for line in text.splitlines():
@@ -60,38 +89,77 @@ def _dependencies(ros_type, text):
         if not line:
             continue
         token = line.split()[0]
-        base = re.sub(r"\[.*\]$", "", token)
-        base = re.sub(r"<=\d+$", "", base)
+        base = re.sub(r"<=\d+$", "", re.sub(r"\[.*\]$", "", token))
         if base in _PRIMITIVES:
             continue
         if base == "Header":
-            deps.append("std_msgs/msg/Header")
+            p, n = "std_msgs", "Header"
         elif "/" in base:
             p, n = base.split("/")[0], base.split("/")[-1]
-            deps.append(f"{p}/msg/{n}")
         else:
-            deps.append(f"{pkg}/msg/{base}")
+            p, n = pkg, base
+        deps.append((f"{p}/msg/{n}", f"{p}/{n}"))
     return deps
 
 
 def schema_text(ros_type):
-    """The .msg text of ``ros_type`` followed by its transitive dependencies (rosbag2 style)."""
+    """The .msg text of ``ros_type`` and its transitive dependencies, as rosbag2 writes it."""
     text = _msg_text(ros_type)
-    seen, order, stack = {ros_type}, [], list(reversed(_dependencies(ros_type, text)))
+    seen, order = {ros_type}, []
+    stack = list(reversed(_dependencies(ros_type, text)))
     while stack:
-        dep = stack.pop()
+        dep, spelled = stack.pop()
         if dep in seen:
             continue
         seen.add(dep)
         dep_text = _msg_text(dep)
-        order.append((dep, dep_text))
+        order.append((spelled, dep_text))
         stack.extend(reversed(_dependencies(dep, dep_text)))
     parts = [text.rstrip("\n")]
-    for dep, dep_text in order:
-        parts.append("=" * 80 + f"\nMSG: {dep}\n" + dep_text.rstrip("\n"))
+    for spelled, dep_text in order:
+        parts.append("=" * 80 + f"\nMSG: {spelled}\n" + dep_text.rstrip("\n"))
     return "\n".join(parts) + "\n"
 
 
+def type_hash(ros_type):
+    """The type's RIHS01 hash from its generated type description (empty if unknown)."""
+    pkg, _, name = ros_type.split("/")
+    try:
+        with open(os.path.join(_share(pkg), "msg", name + ".json")) as fh:
+            hashes = json.load(fh).get("type_hashes", [])
+    except (OSError, ValueError):
+        return ""
+    return next((h["hash_string"] for h in hashes if h.get("type_name") == ros_type), "")
+
+
+# ----------------------------------------------------------------------------- QoS
+def _duration(d):
+    ns = d.nanoseconds
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def qos_dict(qos):
+    """A QoS profile in the form of rosbag2's metadata version 9."""
+    def name(policy):
+        return policy.name.lower()
+
+    return {
+        "history": name(qos.history), "depth": int(qos.depth),
+        "reliability": name(qos.reliability), "durability": name(qos.durability),
+        "deadline": _duration(qos.deadline), "lifespan": _duration(qos.lifespan),
+        "liveliness": name(qos.liveliness),
+        "liveliness_lease_duration": _duration(qos.liveliness_lease_duration),
+        "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+def _yaml(obj):
+    import yaml
+
+    return yaml.safe_dump(obj, sort_keys=False, default_flow_style=False)
+
+
+# ----------------------------------------------------------------------------- CDR
 def chain_state_step(cdr):
     """``ChainState.step`` read straight from the CDR bytes (no full deserialisation).
 
@@ -112,95 +180,238 @@ def _import_type(ros_type):
     return getattr(module, name)
 
 
+# ----------------------------------------------------------------------------- output
+def default_output(directory="bags"):
+    """``bags/rosbag2_YYYY_MM_DD-HH_MM_SS`` (rosbag2's default name), created exclusively."""
+    stamp = datetime.datetime.now().strftime("%Y_%m_%d-%H_%M_%S")
+    base = os.path.join(directory, f"rosbag2_{stamp}")
+    os.makedirs(directory, exist_ok=True)
+    for k in range(1, 10000):
+        path = base if k == 1 else f"{base}_{k}"
+        try:
+            os.mkdir(path)  # atomic: two recorders never get the same folder
+            return path
+        except FileExistsError:
+            continue
+    raise RecordError(f"no free default output name under {directory}")
+
+
+def _is_bag_folder(path):
+    names = os.listdir(path)
+    return all(n == "metadata.yaml" or n.endswith(".mcap") for n in names)
+
+
+def prepare_output(output, overwrite):
+    """Create the bag folder ``output`` (refusing an existing one unless ``overwrite``)."""
+    if output.endswith(".mcap"):
+        raise RecordError(f"parameter output: {output!r} ends in .mcap, but the recorder "
+                          "writes a rosbag2 bag folder; give a folder name (the MCAP inside "
+                          "is named <folder>_0.mcap)")
+    if os.path.lexists(output):
+        if not overwrite:
+            raise RecordError(f"parameter output: {output!r} exists; choose another name or "
+                              "set overwrite:=true")
+        if not os.path.isdir(output) or os.path.islink(output) or not _is_bag_folder(output):
+            raise RecordError(f"parameter output: {output!r} exists and is not a bag folder "
+                              "(only metadata.yaml and .mcap files); not overwriting it")
+        shutil.rmtree(output)
+    try:
+        parent = os.path.dirname(os.path.abspath(output))
+        os.makedirs(parent, exist_ok=True)
+        os.mkdir(output)
+    except OSError as exc:
+        raise RecordError(f"parameter output: cannot create the bag folder {output!r} "
+                          f"({exc.strerror or type(exc).__name__})") from None
+    return output
+
+
+class _Channel:
+    """One recorded topic: its MCAP channel (registered at its first message, when the
+    publishers' offered QoS can be read), counts and time span."""
+
+    def __init__(self, topic, ros_type, schema_id):
+        self.topic, self.ros_type, self.schema_id = topic, ros_type, schema_id
+        self.id = None
+        self.qos = []
+        self.count = 0
+
+
 class RecordNode(Node):
     def __init__(self):
         super().__init__("record")
         self.declare_parameter("output", "")
+        self.declare_parameter("overwrite", False)
         self.declare_parameter("topics", list(DEFAULT_TOPICS))
         self.declare_parameter("chunk_size", 65536)
         self.declare_parameter("metadata_json", "{}")
+        self.closed = True  # until the writer exists: close() has nothing to finish
         output = self.get_parameter("output").value
-        if not output:
-            stamp = datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
-            output = os.path.join("bags", f"glide_{stamp}.mcap")
+        overwrite = self.get_parameter("overwrite").value
         chunk = self.get_parameter("chunk_size").value
-        if not isinstance(chunk, int) or chunk < 1024:
-            raise ValueError(f"parameter chunk_size must be an integer >= 1024 bytes, got {chunk!r}")
+        if not isinstance(output, str):
+            raise RecordError("parameter output must be a string (a bag folder)")
+        if not isinstance(overwrite, bool):
+            raise RecordError("parameter overwrite must be true or false")
+        if not isinstance(chunk, int) or isinstance(chunk, bool) or \
+                not 1024 <= chunk <= 1 << 30:
+            raise RecordError(f"parameter chunk_size must be an integer from 1024 to 2^30 "
+                              f"bytes, got {chunk!r}")
         try:
             run_meta = json.loads(self.get_parameter("metadata_json").value)
             if not isinstance(run_meta, dict):
                 raise ValueError
-        except ValueError:
-            raise ValueError("parameter metadata_json must be a JSON object") from None
-        topics = list(self.get_parameter("topics").value)
+        except (ValueError, TypeError):
+            raise RecordError("parameter metadata_json must be a JSON object") from None
+        topics = self.get_parameter("topics").value
+        if not isinstance(topics, (list, tuple)) or not all(isinstance(t, str) for t in topics):
+            raise RecordError("parameter topics must be a list of topic names")
+        topics = list(dict.fromkeys(topics))
         unknown = [t for t in topics if t not in DEFAULT_TOPICS]
         if unknown:
-            raise ValueError(f"parameter topics: no known type for {unknown}; "
-                             f"known: {sorted(DEFAULT_TOPICS)}")
+            raise RecordError(f"parameter topics: no known type for {unknown}; "
+                              f"known: {sorted(DEFAULT_TOPICS)}")
         from mcap.writer import CompressionType, Writer
 
-        os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
-        self.path = output
-        self._fh = open(output, "wb")
+        folder = prepare_output(output, overwrite) if output else default_output()
+        self.folder = folder
+        name = os.path.basename(os.path.normpath(folder))
+        self.mcap_name = f"{name}_0.mcap"
+        self.path = os.path.join(folder, self.mcap_name)
+        try:
+            self._fh = open(self.path, "xb")
+        except OSError as exc:
+            raise RecordError(f"parameter output: cannot write {self.path!r} "
+                              f"({exc.strerror or type(exc).__name__})") from None
         self.writer = Writer(self._fh, chunk_size=chunk, compression=CompressionType.NONE)
         self.writer.start(profile="ros2", library="snake_glider record")
-        self.counts, self.dropped, self._last_step = {}, 0, None
-        self._seq = {}
         self.closed = False
+        self.write_error = None
+        self.lost = 0
+        self.dropped = 0
+        self._last_step = {}  # publisher GID -> last ChainState.step
+        self.start_ns = self.end_ns = None
         self.run_meta = {str(k): str(v) for k, v in run_meta.items()}
+        self.channels = {}
         for topic in topics:
             ros_type = DEFAULT_TOPICS[topic]
             schema_id = self.writer.register_schema(
                 name=ros_type, encoding="ros2msg", data=schema_text(ros_type).encode())
-            channel_id = self.writer.register_channel(
-                topic=self.resolve_topic_name(topic), message_encoding="cdr",
-                schema_id=schema_id, metadata={"offered_qos_profiles": QOS_YAML})
-            self.counts[topic] = 0
-            self._seq[topic] = 0
-            self.create_subscription(_import_type(ros_type), topic,
-                                     self._callback(topic, channel_id), QOS, raw=True)
-        self.get_logger().info(f"recording {len(topics)} topics to {output}")
+            ch = _Channel(self.resolve_topic_name(topic), ros_type, schema_id)
+            self.channels[topic] = ch
+            self.create_subscription(_import_type(ros_type), topic, self._callback(ch), QOS,
+                                     raw=True)
+        clock = "sim time (/clock)" if self.get_parameter("use_sim_time").value else "wall"
+        self.get_logger().info(f"recording {len(topics)} topics to {folder} "
+                               f"(log time: {clock} clock)")
 
-    def _callback(self, topic, channel_id):
-        is_state = topic == common.STATE_TOPIC
+    # ------------------------------------------------------------------ writing
+    def _register(self, ch):
+        infos = self.get_publishers_info_by_topic(ch.topic)
+        ch.qos = [qos_dict(i.qos_profile) for i in infos]
+        ch.id = self.writer.register_channel(
+            topic=ch.topic, message_encoding="cdr", schema_id=ch.schema_id,
+            metadata={"offered_qos_profiles": _yaml(ch.qos) if ch.qos else "",
+                      "topic_type_hash": type_hash(ch.ros_type)})
 
-        def cb(data):
+    def _callback(self, ch):
+        is_state = ch.ros_type.endswith("/ChainState")
+
+        def cb(data, info):
+            if self.write_error is not None:
+                self.lost += 1
+                return
             now = self.get_clock().now().nanoseconds
-            self._seq[topic] += 1
-            self.writer.add_message(channel_id, log_time=now, data=data, publish_time=now,
-                                    sequence=self._seq[topic])
-            self.counts[topic] += 1
+            try:
+                if ch.id is None:
+                    self._register(ch)
+                ch.count += 1
+                self.writer.add_message(ch.id, log_time=now, data=data,
+                                        publish_time=info.get("source_timestamp") or now,
+                                        sequence=ch.count)
+            except OSError as exc:  # disk full, device gone: say so, keep the counts
+                ch.count -= 1
+                self.lost += 1
+                self.write_error = exc
+                self.get_logger().error(f"writing {self.path} failed ({exc.strerror or exc}); "
+                                        "recording stopped, further messages are lost")
+                return
+            self.start_ns = now if self.start_ns is None else min(self.start_ns, now)
+            self.end_ns = now if self.end_ns is None else max(self.end_ns, now)
             if is_state:
-                self._check_sequence(data)
+                self._check_sequence(data, info.get("publisher_gid"))
         return cb
 
-    def _check_sequence(self, data):
-        step = chain_state_step(data)
-        last = self._last_step
+    def _check_sequence(self, data, gid):
+        key = bytes(gid.get("data", b"")) if isinstance(gid, dict) else repr(gid)
+        try:
+            step = chain_state_step(data)
+        except (struct.error, IndexError):
+            return  # not a well-formed ChainState: recorded as is, not counted
+        last = self._last_step.get(key)
         if last is not None and step > last + 1:
             self.dropped += step - last - 1
             self.get_logger().warning(f"state sequence gap: step {last} -> {step} "
                                       f"({self.dropped} dropped so far)",
                                       throttle_duration_sec=5.0)
-        self._last_step = step
+        self._last_step[key] = step  # a reset (step back to 0) starts a new sequence
+
+    # ------------------------------------------------------------------ closing
+    def bag_metadata(self):
+        """The metadata.yaml content, as rosbag2 writes it."""
+        start = self.start_ns or 0
+        duration = (self.end_ns - start) if self.end_ns is not None else 0
+        total = sum(ch.count for ch in self.channels.values())
+        topics = [{"topic_metadata": {
+            "name": ch.topic, "type": ch.ros_type, "serialization_format": "cdr",
+            "offered_qos_profiles": ch.qos, "type_description_hash": type_hash(ch.ros_type)},
+            "message_count": ch.count} for ch in self.channels.values() if ch.id is not None]
+        info = {
+            "version": BAG_VERSION, "storage_identifier": "mcap",
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": total, "topics_with_message_count": topics,
+            "compression_format": "", "compression_mode": "",
+            "relative_file_paths": [self.mcap_name],
+            "files": [{"path": self.mcap_name, "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": {"nanoseconds": duration}, "message_count": total}],
+            "custom_data": None, "ros_distro": os.environ.get("ROS_DISTRO", "kilted"),
+        }
+        return _yaml({"rosbag2_bagfile_information": info})
 
     def close(self):
         if self.closed:
             return
         self.closed = True
         meta = dict(self.run_meta)
-        meta.update({f"count:{t}": str(c) for t, c in self.counts.items()})
+        meta.update({f"count:{ch.topic}": str(ch.count) for ch in self.channels.values()})
         meta["dropped_states"] = str(self.dropped)
-        self.writer.add_metadata("snake_glider_run", meta)
-        self.writer.finish()
-        self._fh.close()
-        total = sum(self.counts.values())
-        print(f"record: wrote {total} messages to {self.path} "
+        meta["lost_messages"] = str(self.lost)
+        text = self.bag_metadata()
+        try:
+            self.writer.add_metadata("snake_glider_run", meta)
+            self.writer.add_metadata("rosbag2", {"serialized_metadata": text})
+            self.writer.finish()
+            self._fh.close()
+            tmp = os.path.join(self.folder, ".metadata.yaml.tmp")
+            with open(tmp, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, os.path.join(self.folder, "metadata.yaml"))
+        except OSError as exc:
+            self.write_error = self.write_error or exc
+        total = sum(ch.count for ch in self.channels.values())
+        if self.write_error is not None:
+            _WRITE_FAILED.append(self.write_error)
+            print(f"record: error: {self.folder}: writing failed "
+                  f"({self.write_error.strerror or self.write_error}); {total} messages "
+                  f"written, {self.lost} lost", file=sys.stderr, flush=True)
+            return
+        print(f"record: wrote {total} messages to {self.folder} "
               f"({self.dropped} state messages dropped)", file=sys.stderr, flush=True)
 
 
 def main(argv=None):
-    return common.run_node(RecordNode, argv)
+    code = common.run_node(RecordNode, argv)
+    return code or (1 if _WRITE_FAILED else 0)
 
 
 if __name__ == "__main__":

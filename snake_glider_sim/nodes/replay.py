@@ -1,6 +1,8 @@
-"""Replay a recorded MCAP into Rerun: ``ros2 run snake_glider_sim replay FILE.mcap``.
+"""Replay a recording into Rerun: ``ros2 run snake_glider_sim replay BAG``.
 
-    replay FILE.mcap --output out.rrd      # write a Rerun recording (default: FILE.rrd)
+BAG is a rosbag2 bag folder (what ``record`` writes) or a single .mcap file.
+
+    replay BAG --output out.rrd            # write a Rerun recording (default: BAG.rrd)
     replay FILE.mcap --serve               # serve on 127.0.0.1 (web viewer 9090, gRPC 9876)
 
 Logs, on a sim-time duration timeline ``sim_time``: the chain in 3D (``world/chain`` line
@@ -13,57 +15,19 @@ from __future__ import annotations
 
 import argparse
 import math
-from struct import error as struct_error
 import os
 import sys
 
 os.environ.setdefault("RERUN_ANALYTICS", "0")  # never send usage data
 
 
-class ReplayError(Exception):
-    """The file cannot be replayed; the message says why."""
+from .bag import ReplayError, read_states  # noqa: E402  (ReplayError: part of this API)
 
 
-def _read_states(path):
-    if not os.path.isfile(path):
-        raise ReplayError(f"{path}: no such file")
-    if os.path.getsize(path) == 0:
-        raise ReplayError(f"{path}: file is empty")
-    with open(path, "rb") as fh:
-        magic = fh.read(8)
-    if magic != b"\x89MCAP0\r\n":
-        raise ReplayError(f"{path}: not an MCAP file (bad magic bytes)")
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap_ros2.decoder import DecoderFactory
-
-    states, warning = [], None
-    schemas, decoders = {}, {}
-    factory = DecoderFactory()
-    try:
-        with open(path, "rb") as fh:
-            # Read front to back (not through the summary at the end), so that a file cut
-            # short, e.g. by a killed recorder, still gives every message before the cut.
-            for record in StreamReader(fh).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    schema = schemas.get(record.schema_id)
-                    if record.topic in ("/state", "state") and schema is not None and \
-                            schema.name == "snake_glider_msgs/msg/ChainState":
-                        decoders[record.id] = factory.decoder_for(record.message_encoding,
-                                                                  schema)
-                elif isinstance(record, Message) and record.channel_id in decoders:
-                    states.append(decoders[record.channel_id](record.data))
-    except (McapError, EOFError, ValueError, KeyError, IndexError, struct_error) as exc:
-        if not states:
-            raise ReplayError(f"{path}: cannot be read ({type(exc).__name__}: {exc})") from None
-        warning = (f"{path}: file is damaged after {len(states)} state messages "
-                   f"({type(exc).__name__}); replaying what was readable")
-    if not states:
-        raise ReplayError(f"{path}: no snake_glider_msgs/msg/ChainState messages on /state")
-    return states, warning
+def _read_states(path, topic=None):
+    """(states, warning or None) of a bag folder or .mcap; see bag.read_states."""
+    states, _, warnings = read_states(path, topic)
+    return states, ("; ".join(warnings) or None)
 
 
 def send_blueprint(rec):
