@@ -48,7 +48,14 @@ $(MSG_STAMP): $(VENV)/.reqs-stamp $(MSG_FILES)
 glide: setup
 	$(VENV)/bin/ros2 run snake_glider_sim glide
 
-test: setup
+# The parsers Foxglove uses (@foxglove/rosmsg, rosmsg2-serialization), pinned by
+# test/foxglove/package-lock.json, for the test that decodes our recordings with them.
+FOXGLOVE_STAMP := test/foxglove/node_modules/.stamp
+$(FOXGLOVE_STAMP): test/foxglove/package.json test/foxglove/package-lock.json
+	npm ci --prefix test/foxglove --no-audit --no-fund --loglevel=error
+	touch $@
+
+test: setup $(FOXGLOVE_STAMP)
 	$(PY) -m pytest -q test
 
 BENCH_STAMP := $(VENV)/.bench-stamp
@@ -68,7 +75,7 @@ reproduce: setup
 # Regenerate the small committed example recording (bags/example/).
 example-bag: setup
 	rm -rf bags/example && $(VENV)/bin/ros2 run snake_glider_sim glide --duration 3 \
-	  --output bags/example/lqr_n3_3s.mcap --no-rrd && rm -rf bags/example/lqr_n3_3s_logs
+	  --output bags/example/lqr_n3_3s --no-rrd && rm -rf bags/example/lqr_n3_3s_logs
 
 clean:
 	rm -rf build $(VENV) *.egg-info
