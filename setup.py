@@ -1,35 +1,40 @@
 """snake_glider: the n-chain flying-snake glider model and its ROS 2 nodes (ament_python)."""
-import importlib.util
 import os
+import runpy
 
 from setuptools import find_packages, setup
 
 # The one list of executables (snake_glider_sim/ament_layout.py), read without importing the
 # package (its dependencies need not be installed yet).
-_spec = importlib.util.spec_from_file_location(
-    "ament_layout", os.path.join(os.path.dirname(os.path.abspath(__file__)), "snake_glider_sim",
-                                 "ament_layout.py"))
-_layout = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_layout)
-EXECUTABLES = _layout.EXECUTABLES
+# (runpy compiles it in memory: no __pycache__ is written into the source tree)
+EXECUTABLES = runpy.run_path(os.path.join(os.path.dirname(os.path.realpath(__file__)),
+                                          "snake_glider_sim", "ament_layout.py"))["EXECUTABLES"]
 
 PACKAGE = "snake_glider_sim"
+
+# colcon sets COLCON=1 for every process it starts ("so subprocesses can identify they are
+# invoked by this command", colcon_core/command.py). In a colcon workspace snake_glider_control
+# is a package of its own (snake_glider_control/setup.py), so this one installs only
+# snake_glider_sim; the pip route (`pip install -e .`, `make setup`) installs both Python
+# packages from here, and snake_glider_sim.ament_layout writes both ament layouts.
+IN_COLCON = os.environ.get("COLCON") == "1"
+PACKAGES = ["snake_glider_sim", "snake_glider_sim.*"]
+if not IN_COLCON:
+    PACKAGES += ["snake_glider_control", "snake_glider_control.*"]
+SCRIPTS = [f"{name} = {target}" for name, target in EXECUTABLES[PACKAGE].items()]
+if not IN_COLCON:
+    # The minimal `ros2` command (ros2 run only) of the pip environment: into the venv's bin/.
+    # (A colcon install would put it into lib/snake_glider_sim, where it does not belong.)
+    SCRIPTS.append("ros2 = snake_glider_sim.ros2_run:main")
 
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["snake_glider_sim", "snake_glider_sim.*",
-                                    "snake_glider_control", "snake_glider_control.*"]),
-    package_data={"snake_glider_sim": ["data/*.csv"]},
+    packages=find_packages(include=PACKAGES),
+    package_data={"snake_glider_sim": ["data/*.csv", "data/*.xml"]},
     data_files=[
-        ("share/ament_index/resource_index/packages",
-         [f"resource/{PACKAGE}", "resource/snake_glider_control"]),
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        # The second ROS package of this repository (controllers), so that
-        # `ros2 run snake_glider_control <controller>` works after a colcon build too.
-        ("share/snake_glider_control", ["snake_glider_control/package.xml"]),
-        ("lib/snake_glider_control",
-         [f"snake_glider_control/scripts/{name}" for name in EXECUTABLES["snake_glider_control"]]),
     ],
     install_requires=["numpy", "scipy", "control", "pyyaml"],
     zip_safe=True,
@@ -37,7 +42,5 @@ setup(
     maintainer_email="snake-glider@example.org",
     description="n-chain flying-snake glider model (Jafari et al. 2017) and ROS 2 simulator",
     license="MIT",
-    entry_points={"console_scripts": [
-        "ros2 = snake_glider_sim.ros2_run:main",
-    ] + [f"{name} = {target}" for name, target in EXECUTABLES["snake_glider_sim"].items()]},
+    entry_points={"console_scripts": SCRIPTS},
 )

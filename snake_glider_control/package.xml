@@ -6,9 +6,15 @@
   <description>Controller nodes (LQR, torque undulation, kinematic gait) for the snake_glider simulator</description>
   <maintainer email="snake-glider@example.org">snake_glider developers</maintainer>
   <license>MIT</license>
+
   <exec_depend>rclpy</exec_depend>
   <exec_depend>snake_glider_msgs</exec_depend>
+  <!-- the model library (controller design) and the nodes' common helpers -->
   <exec_depend>snake_glider_sim</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
   <export>
     <build_type>ament_python</build_type>
   </export>

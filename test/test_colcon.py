@@ -1,0 +1,199 @@
+"""A colcon workspace (issue #9 item 3): this repository in src/ of a fresh workspace, the
+project's .venv as the underlay, the README's one colcon command builds the three packages
+(snake_glider_msgs, snake_glider_sim, snake_glider_control), and after
+`source install/setup.bash` the simulator and the LQR controller run from the install space
+with `ros2 run` and glide. colcon writes nothing into the source tree."""
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from ros_helpers import REPO, Monitor, new_domain, ros_env, stamp, stop
+
+pytestmark = pytest.mark.ros
+
+#: The README's command, run from the workspace root with the repository in src/snake_glider.
+#: colcon's crawl stops at the first package.xml (the root: snake_glider_sim), so the two
+#: packages inside it are named as base paths of their own.
+COLCON_PATHS = ["--base-paths", "src", "src/snake_glider/msg_defs",
+                "src/snake_glider/snake_glider_control"]
+PACKAGES = {"snake_glider_msgs": ("src/snake_glider/msg_defs", "ros.ament_cmake"),
+            "snake_glider_sim": ("src/snake_glider", "ros.ament_python"),
+            "snake_glider_control": ("src/snake_glider/snake_glider_control", "ros.ament_python")}
+PYVER = "python%d.%d" % sys.version_info[:2]
+
+
+def _tree(root):
+    """path -> (size, mtime_ns) of every file and folder under root."""
+    out = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = os.path.join(dirpath, name)
+            st = os.lstat(p)
+            out[os.path.relpath(p, root)] = (st.st_size if name in filenames else 0,
+                                             st.st_mtime_ns)
+    return out
+
+
+def _copy_repo(dest):
+    """The repository as a clone would have it: tracked and not-ignored files (no .venv,
+    build/, *.egg-info, __pycache__)."""
+    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others",
+                            "--exclude-standard"], cwd=REPO, check=True,
+                           capture_output=True).stdout.decode().split("\0")
+    for rel in filter(None, files):
+        src = os.path.join(REPO, rel)
+        if os.path.isfile(src):  # (a file deleted in the work tree is still "cached")
+            os.makedirs(os.path.dirname(os.path.join(dest, rel)), exist_ok=True)
+            shutil.copy2(src, os.path.join(dest, rel))
+
+
+def _user_env(tmp_path, domain):
+    """A login shell's environment: no venv, no ROS variables but the test's own."""
+    env = {"PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": str(tmp_path / "home"),
+           "LANG": "C.UTF-8", "COLCON_HOME": str(tmp_path / "colcon_home"),
+           "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
+    # private domain, localhost only, logs in the project, no analytics. Not
+    # FASTDDS_DEFAULT_PROFILES_FILE: the nodes must find the installed copy of the profile.
+    env.update({k: ros_env(domain)[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                                "ROS_LOG_DIR", "RERUN_ANALYTICS")})
+    return env
+
+
+def _bash(script, cwd, env, timeout, log):
+    with open(log, "w") as fh:
+        r = subprocess.run(["bash", "-c", script], cwd=cwd, env=env, stdout=fh,
+                           stderr=subprocess.STDOUT, timeout=timeout)
+    with open(log) as fh:
+        text = fh.read()
+    assert r.returncode == 0, f"{script!r} failed ({r.returncode}):\n{text[-4000:]}"
+    return text
+
+
+def _processes_under(path):
+    """pids of processes whose command line mentions path (ours: the tmp workspace)."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as fh:
+                if str(path).encode() in fh.read():
+                    found.append(int(pid))
+        except OSError:
+            pass
+    return found
+
+
+def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
+    t_start = time.monotonic()
+    from snake_glider_sim import ament_layout
+
+    # The underlay: the venv with its local_setup.sh/.bash (make setup writes them; rewritten
+    # here, idempotently, so that the test runs what the code writes now).
+    ament_layout.install_underlay_scripts(sys.prefix)
+    underlay = os.path.join(sys.prefix, "local_setup.bash")
+
+    ws = tmp_path / "ws"
+    src = ws / "src" / "snake_glider"
+    _copy_repo(src)
+    before = _tree(ws / "src")
+    domain = new_domain()
+    env = _user_env(tmp_path, domain)
+    paths = " ".join(COLCON_PATHS)
+
+    # -- build: one command (colcon and ros2 come from the sourced underlay)
+    _bash(f". {underlay} && colcon build {paths}", ws, env, 300, tmp_path / "build.log")
+    listed = _bash(f". {underlay} && colcon list {paths}", ws, env, 60, tmp_path / "list.log")
+    print(f"colcon list:\n{listed}", end="")
+    rows = {tuple(line.split("\t")) for line in listed.splitlines() if line.strip()}
+    assert rows == {(name, path, f"({kind})") for name, (path, kind) in PACKAGES.items()}
+    t_built = time.monotonic()
+
+    # colcon wrote only build/ install/ log/ of the workspace: the source tree is unchanged
+    # (no *.egg-info, __pycache__, build folder in it)
+    after = _tree(ws / "src")
+    assert after == before, sorted(set(after.items()) ^ set(before.items()))[:10]
+    assert sorted(os.listdir(ws)) == ["build", "install", "log", "src"]
+
+    # each package complete in its own prefix; snake_glider_control installed once
+    inst = ws / "install"
+    site = f"lib/{PYVER}/site-packages"
+    for name in PACKAGES:
+        assert (inst / name / "share/ament_index/resource_index/packages" / name).is_file()
+        assert (inst / name / "share" / name / "package.xml").is_file()
+    for exe in ament_layout.EXECUTABLES["snake_glider_sim"]:
+        assert os.access(inst / "snake_glider_sim/lib/snake_glider_sim" / exe, os.X_OK), exe
+    for exe in ament_layout.EXECUTABLES["snake_glider_control"]:
+        assert os.access(inst / "snake_glider_control/lib/snake_glider_control" / exe,
+                         os.X_OK), exe
+    assert (inst / "snake_glider_control" / site / "snake_glider_control/controllers.py").is_file()
+    assert not (inst / "snake_glider_sim" / site / "snake_glider_control").exists()
+    assert not (inst / "snake_glider_sim/lib/snake_glider_sim/ros2").exists()
+    assert (inst / "snake_glider_sim" / site / "snake_glider_sim/data/fastdds_localhost.xml").is_file()
+    assert (inst / "snake_glider_msgs" / site / "snake_glider_msgs/msg/_chain_state.py").is_file()
+
+    # -- a shell that sourced install/setup.bash (which chains the venv underlay)
+    setup = f". {inst}/setup.bash"
+    where = _bash(
+        f"{setup} && python -c 'import snake_glider_msgs.msg as m, snake_glider_sim as s, "
+        f"snake_glider_control as c; print(m.__file__); print(s.__file__); print(c.__file__)' "
+        f"&& command -v ros2 && printenv AMENT_PREFIX_PATH",
+        ws, env, 60, tmp_path / "where.log").split()
+    assert where[0].startswith(f"{inst}/snake_glider_msgs/{site}/"), where
+    assert where[1].startswith(f"{inst}/snake_glider_sim/{site}/"), where
+    assert where[2].startswith(f"{inst}/snake_glider_control/{site}/"), where
+    assert where[3] == os.path.join(sys.prefix, "bin", "ros2")
+    assert where[4].split(":") == [str(inst / "snake_glider_control"),
+                                   str(inst / "snake_glider_sim"),
+                                   str(inst / "snake_glider_msgs"), sys.prefix]
+
+    def ros2_run(package, exe, params, log):
+        args = " ".join(f"-p {k}:={v}" for k, v in params.items())
+        # exec: the shell becomes ros2, which execs the node: the pid is the node's
+        return subprocess.Popen(
+            ["bash", "-c", f"{setup} && exec ros2 run {package} {exe} --ros-args {args}"],
+            cwd=ws, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
+
+    sim = ros2_run("snake_glider_sim", "sim", {"real_time_factor": 0.0, "lockstep": "true",
+                                               "min_subscribers": 1}, tmp_path / "sim.log")
+    lqr = ros2_run("snake_glider_control", "lqr", {}, tmp_path / "lqr.log")
+    mon = Monitor(domain)
+    try:
+        reached = mon.spin_until(lambda m: stamp(m) >= 8.0, 90)
+        logs = "".join(open(tmp_path / f).read()[-1500:] for f in ("sim.log", "lqr.log"))
+        assert reached, f"no glide to 8 s from the install space:\n{logs}"
+        # the processes run the install space's files, the message libraries included
+        for proc, exe in ((sim, "snake_glider_sim/lib/snake_glider_sim/sim"),
+                          (lqr, "snake_glider_control/lib/snake_glider_control/lqr")):
+            with open(f"/proc/{proc.pid}/cmdline", "rb") as fh:
+                assert str(inst / exe).encode() in fh.read()
+            with open(f"/proc/{proc.pid}/maps") as fh:
+                libs = {line.split()[-1] for line in fh if "snake_glider_msgs" in line}
+            assert libs and all(p.startswith(f"{inst}/snake_glider_msgs/") for p in libs), libs
+        first, last = mon.states[0], mon.states[-1]
+        print(f"glide: {len(mon.states)} states seen, t {stamp(first):.2f} -> {stamp(last):.2f} s,"
+              f" (phi, psi) {np.degrees(first.euler[:2]).round(2)} -> "
+              f"{np.degrees(last.euler[:2]).round(3)} deg")
+        assert last.status == 0
+        # commands are applied (the joint torques are the controller's, not zero) ...
+        assert any(np.abs(m.joint_effort).max() > 1e-6 for m in mon.states)
+        # ... and the chain converges to the fixed point from the 30/40 deg perturbation
+        assert max(abs(math.degrees(first.euler[0])), abs(math.degrees(first.euler[1]))) > 10
+        assert max(abs(math.degrees(last.euler[0])), abs(math.degrees(last.euler[1]))) < 1.0
+    finally:
+        mon.close()
+        rc_lqr, rc_sim = stop(lqr), stop(sim)
+    assert (rc_lqr, rc_sim) == (0, 0), (rc_lqr, rc_sim)
+    deadline = time.monotonic() + 5
+    while _processes_under(ws) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = _processes_under(ws)
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"left running: {left}"
+    print(f"build {t_built - t_start:.1f} s, total {time.monotonic() - t_start:.1f} s")
