@@ -1,49 +1,315 @@
 """The main job: ``ros2 run snake_glider_sim glide`` (what ``make glide`` runs).
 
-Starts the recorder, the simulator and a controller as separate processes on one ROS domain,
-runs the glide for ``--duration`` seconds of sim time, shuts them all down cleanly (SIGINT),
-converts the MCAP to a Rerun recording, and prints a summary.
+Starts the recorder, the simulator and a controller as separate processes on one ROS domain
+(and, with ``--namespace NS`` or ``--ros-args -r __ns:=NS``, in one namespace), runs the glide
+for ``--duration`` seconds of sim time, stops them (SIGINT, sim first, recorder last), converts
+the bag to a Rerun recording and prints a summary.
+
+glide owns what it starts: every child runs in its own process group and gets SIGTERM from the
+kernel if glide dies; SIGINT, SIGTERM or SIGHUP to glide at any moment (start-up, spawning,
+importing rclpy, the glide, the .rrd conversion) stops every child (SIGINT, then SIGTERM, then
+SIGKILL, each after a timeout; a second signal skips to the next step), and glide exits with one
+line and 128 + the signal number (130 for SIGINT, 143 for SIGTERM), no traceback.
+
+Domain: ``--domain-id``, else ``ROS_DOMAIN_ID``, else a private one (pid % 200 + 1); the
+summary says which. Output: a rosbag2 bag folder (default ``bags/glide_<controller>_n<N>_<time>
+_<pid>``, never an existing one), the Rerun recording next to it (``<folder>.rrd``) and the
+processes' logs in ``<folder>_logs``.
 """
 from __future__ import annotations
 
+# Only the standard library here: main() installs the signal handlers first thing, and the
+# modules it imports before that must load fast.
 import argparse
+import contextlib
 import datetime
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
 
-from . import common
-
 CONTROLLERS = ("lqr", "torque_undulation", "kinematic_gait")
+#: Signals that stop glide (and everything it started).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+#: Seconds a child gets to exit after SIGINT, then after SIGTERM, before SIGKILL.
+STOP_TIMEOUTS = (10.0, 5.0)
+STATE_TOPIC = "state"  # relative: the namespace moves it (common.STATE_TOPIC)
 
 
-def _ros2_run(package, exe, params, log_path, env):
+class Interrupted(BaseException):
+    """glide got a stop signal. ``signum``; ``summary`` (what was done) once cleaned up."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+        self.summary = None
+
+
+class _Signals:
+    """The stop-signal handlers: raise Interrupted at once, or, inside ``deferred()`` (while a
+    child is being spawned and registered, or while the children are being stopped), only
+    note the signal; it is raised when the section ends."""
+
+    def __init__(self):
+        self.first = None     # the first stop signal received
+        self.count = 0        # how many were received
+        self.pending = False  # received inside a deferred section, not raised yet
+        self.phase = "start-up"  # what glide is doing (for the one-line report)
+        self.first_phase = None  # what it was doing when the first signal came
+        self._defer = 0
+
+    def install(self):
+        for s in STOP_SIGNALS:
+            signal.signal(s, self._handler)
+
+    def _handler(self, signum, frame):
+        self.count += 1
+        if self.first is None:
+            self.first, self.first_phase = signum, self.phase
+        if self._defer:
+            self.pending = True
+        else:
+            raise Interrupted(signum)
+
+    @contextlib.contextmanager
+    def deferred(self, raise_after=True):
+        self._defer += 1
+        try:
+            yield
+        finally:
+            self._defer -= 1
+        if raise_after and self._defer == 0 and self.pending:
+            self.pending = False
+            raise Interrupted(self.first)
+
+
+def _proc_table():
+    """{pid: (state, ppid, pgid)} of the live processes (from /proc/<pid>/stat)."""
+    table = {}
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        table[int(name)] = (fields[0], int(fields[1]), int(fields[2]))
+    return table
+
+
+def group_members(pgid):
+    """Live (not zombie) processes of process group ``pgid``."""
+    return [pid for pid, (state, _, group) in _proc_table().items()
+            if group == pgid and state not in "ZX"]
+
+
+def stop_group(p, timeouts=STOP_TIMEOUTS, signal_count=lambda: 0):
+    """Stop ``p`` (a Popen that leads its own process group) and everything in its group:
+    SIGINT, then SIGTERM, then SIGKILL, waiting ``timeouts`` seconds after the first two (and
+    5 s after SIGKILL). When ``signal_count()`` grows (another Ctrl-C) the wait is cut short.
+    Returns p's exit code."""
+    for sig, timeout in zip((signal.SIGINT, signal.SIGTERM, signal.SIGKILL),
+                            tuple(timeouts) + (5.0,)):
+        if p.poll() is not None:
+            break
+        seen = signal_count()
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(p.pid, sig)
+        deadline = time.monotonic() + timeout
+        while p.poll() is None and time.monotonic() < deadline and signal_count() <= seen:
+            time.sleep(0.02)
+    if p.poll() is None:  # SIGKILLed and still not gone (uninterruptible sleep): wait
+        p.wait()
+    # Anything the child left in its group (a grandchild) goes too.
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        if not group_members(p.pid):
+            break
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(p.pid, sig)
+        deadline = time.monotonic() + 2.0
+        while group_members(p.pid) and time.monotonic() < deadline:
+            time.sleep(0.02)
+    return p.returncode
+
+
+def _die_with_parent():
+    """A preexec function: the child gets SIGTERM when glide's thread that spawned it dies
+    (prctl PR_SET_PDEATHSIG), so even a SIGKILLed glide leaves no node behind."""
+    try:
+        import ctypes
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def preexec():
+        prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        if os.getppid() != parent:  # glide died before the prctl
+            os._exit(1)
+    return preexec
+
+
+class _Children:
+    """The processes glide started, each the leader of its own process group."""
+
+    def __init__(self, signals):
+        self.signals = signals
+        self.procs = []  # (name, Popen, log file)
+        self._preexec = _die_with_parent()
+
+    def spawn(self, name, cmd, log_path, env):
+        with self.signals.deferred():  # a signal now is raised once the child is registered
+            log = open(log_path, "w")
+            try:
+                p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log,
+                                     stderr=subprocess.STDOUT, env=env, process_group=0,
+                                     preexec_fn=self._preexec)
+            except BaseException:
+                log.close()
+                raise
+            self.procs.append((name, p, log))
+        return p
+
+    def failed(self):
+        """(name, exit code) of the first child that exited, or None."""
+        for name, p, _ in self.procs:
+            if p.poll() is not None:
+                return name, p.returncode
+        return None
+
+    def stop_all(self):
+        """Stop the sim first, then the controller, then the recorder (it takes the last
+        messages); signals received meanwhile are noted, not raised, so this always runs to
+        the end. Idempotent."""
+        with self.signals.deferred(raise_after=False):
+            for name, p, _ in reversed(self.procs):
+                stop_group(p, STOP_TIMEOUTS, lambda: self.signals.count)
+                if name == "sim" and not self.signals.count:
+                    time.sleep(0.3)
+            for _, _, log in self.procs:
+                log.close()
+
+    def codes(self):
+        return {name: p.returncode for name, p, _ in self.procs}
+
+
+def _log_tail(path, n=1):
+    """The last ``n`` non-empty lines of a log, joined (for one-line errors)."""
+    try:
+        with open(path, errors="replace") as fh:
+            lines = [line.strip() for line in fh if line.strip()]
+    except OSError:
+        return ""
+    return " | ".join(lines[-n:])
+
+
+def resolve_domain(domain_id=None):
+    """(domain id, where it came from): ``domain_id``, else ROS_DOMAIN_ID, else private."""
+    if domain_id is not None:
+        source = "--domain-id"
+    elif os.environ.get("ROS_DOMAIN_ID", "").strip():
+        domain_id, source = os.environ["ROS_DOMAIN_ID"].strip(), "ROS_DOMAIN_ID"
+    else:
+        return os.getpid() % 200 + 1, "private: ROS_DOMAIN_ID unset, pid % 200 + 1"
+    try:
+        domain = int(domain_id)
+    except (TypeError, ValueError):
+        raise ValueError(f"{source} must be an integer 0..232, got {domain_id!r}") from None
+    if not 0 <= domain <= 232:
+        raise ValueError(f"{source} must be an integer 0..232, got {domain}")
+    return domain, source
+
+
+def normalise_namespace(ns):
+    """'' for none, else an absolute ROS namespace ('robot1' -> '/robot1'); raises ValueError."""
+    if ns is None or ns.strip() in ("", "/"):
+        return ""
+    ns = "/" + ns.strip().strip("/")
+    if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", ns):
+        raise ValueError(f"namespace {ns!r} is not a valid ROS namespace (tokens of letters, "
+                         f"digits and _, not starting with a digit, separated by /)")
+    return ns
+
+
+def _bag_paths(output, controller, n_links, overwrite):
+    """(bag folder, logs folder); the logs folder is created. The default name is taken with
+    an exclusive mkdir of its logs folder, so two glides never share one."""
+    if output is None:
+        stamp = datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
+        base = os.path.join("bags", f"glide_{controller}_n{n_links}_{stamp}_{os.getpid()}")
+        os.makedirs("bags", exist_ok=True)
+        for k in range(1000):
+            bag = base if k == 0 else f"{base}_{k}"
+            if os.path.lexists(bag) or os.path.lexists(bag + ".rrd"):
+                continue
+            try:
+                os.mkdir(bag + "_logs")
+            except FileExistsError:
+                continue
+            return bag, bag + "_logs"
+        raise RuntimeError(f"no free bag name next to {base}")
+    bag = output.rstrip("/") or output
+    if bag.endswith(".mcap"):
+        raise ValueError(f"--output {output}: the recorder writes a rosbag2 bag folder, give a "
+                         f"folder name (the MCAP inside is <folder>/<name>_0.mcap)")
+    if os.path.lexists(bag) and not overwrite:
+        raise ValueError(f"--output {output} exists; choose another name or pass --overwrite")
+    parent = os.path.dirname(os.path.abspath(bag))
+    try:
+        os.makedirs(parent, exist_ok=True)
+        os.makedirs(bag + "_logs", exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--output {output}: cannot create {exc.filename}: "
+                         f"{exc.strerror}") from None
+    return bag, bag + "_logs"
+
+
+def _ros2_run_cmd(package, exe, params, namespace):
     cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", package, exe, "--ros-args"]
+    if namespace:
+        cmd += ["-r", f"__ns:={namespace}"]
     for k, v in params.items():
         cmd += ["-p", f"{k}:={v}"]
-    log = open(log_path, "w")
-    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log
+    return cmd
+
+
+def _recorded(log_path):
+    """The recorder's own count from its exit line, or None if it did not write one."""
+    try:
+        with open(log_path, errors="replace") as fh:
+            found = re.findall(r"record: wrote (\d+) messages", fh.read())
+    except OSError:
+        return None
+    return int(found[-1]) if found else None
 
 
 def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=40.0,
               output=None, rrd=True, domain_id=None, real_time_factor=0.0, lockstep=True,
-              controller_params=None, timeout_s=600.0, quiet=False):
-    """Run sim + controller + recorder; return a dict summary (raises RuntimeError on failure)."""
+              controller_params=None, timeout_s=600.0, quiet=False, namespace=None,
+              publish_clock=True, overwrite=False, signals=None):
+    """Run sim + controller + recorder; return a dict summary.
+
+    Raises ValueError (bad arguments, nothing started), RuntimeError (a process failed; all
+    stopped) or, when ``signals`` (installed handlers) saw a stop signal, Interrupted with
+    ``.summary`` set, after every child has been stopped."""
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
-    stamp = datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
-    output = output or os.path.join("bags", f"glide_{controller}_n{n_links}_{stamp}.mcap")
-    os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
-    logdir = os.path.splitext(output)[0] + "_logs"
-    os.makedirs(logdir, exist_ok=True)
+    signals = signals or _Signals()  # not installed: only the Python default handlers act
+    domain, domain_source = resolve_domain(domain_id)
+    namespace = normalise_namespace(namespace)
+    bag, logdir = _bag_paths(output, controller, n_links, overwrite)
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else os.getpid() % 200 + 1)
+    env["ROS_DOMAIN_ID"] = str(domain)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", common.FASTDDS_PROFILE)
+    env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", os.path.join(
+        os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
+        "fastdds_localhost.xml"))
     env.setdefault("ROS_LOG_DIR", os.path.abspath(os.path.join("build", "ros_log")))
     mode = "position" if controller == "kinematic_gait" else "effort"
     sim_params = {
@@ -52,110 +318,252 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
         "initial_condition": "passive" if controller == "kinematic_gait" else "perturbed",
         "phi_i_deg": phi_deg, "psi_i_deg": psi_deg,
     }
+    if not publish_clock:
+        sim_params["publish_clock"] = "false"
     meta = {"controller": controller, "n_links": n_links, "duration_s": duration,
             "phi_i_deg": phi_deg, "psi_i_deg": psi_deg, "real_time_factor": real_time_factor,
-            "lockstep": lockstep, **(controller_params or {})}
-    procs = []
-    rec, rec_log = _ros2_run("snake_glider_sim", "record",
-                             {"output": output, "metadata_json": json.dumps(json.dumps(meta))},
-                             os.path.join(logdir, "record.log"), env)
-    procs.append(("record", rec, rec_log))
-    ctl, ctl_log = _ros2_run("snake_glider_control", controller,
-                             {"n_links": n_links, **(controller_params or {})},
-                             os.path.join(logdir, f"{controller}.log"), env)
-    procs.append((controller, ctl, ctl_log))
-    sim, sim_log = _ros2_run("snake_glider_sim", "sim", sim_params,
-                             os.path.join(logdir, "sim.log"), env)
-    procs.append(("sim", sim, sim_log))
+            "lockstep": lockstep, "namespace": namespace or "/", **(controller_params or {})}
+    rec_params = {"output": bag, "metadata_json": json.dumps(json.dumps(meta)),
+                  # log_time from the sim's /clock; without it (a second sim on the domain)
+                  # wall time, as another sim's clock says nothing about this one.
+                  "use_sim_time": str(publish_clock).lower()}
+    if overwrite:
+        rec_params["overwrite"] = "true"
+    summary = {"bag": bag, "logs": logdir, "domain_id": domain, "domain_source": domain_source,
+               "namespace": namespace or "/", "phase": "start-up", "started": [],
+               "final_time_s": None}
+    children = _Children(signals)
 
-    # Watch the run from here (a third subscriber: the sim waits for all three).
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    import rclpy
-    from rclpy.node import Node
-    from snake_glider_msgs.msg import ChainState
-
-    rclpy.init(args=[])
-    node = Node("glide_monitor")
+    def phase(name):
+        summary["phase"] = signals.phase = name
     last = {}
-    node.create_subscription(ChainState, common.STATE_TOPIC,
-                             lambda m: last.__setitem__("msg", m), 100)
-    t0 = time.monotonic()
     ok = False
+    failure = None
+    ctx = node = executor = None
     try:
-        while time.monotonic() - t0 < timeout_s:
-            rclpy.spin_once(node, timeout_sec=0.1)
-            msg = last.get("msg")
-            if any(p.poll() is not None for _, p, _ in procs):
-                break
-            if msg is not None and (common.msg_to_time(msg.header.stamp) >= duration - 1e-6
-                                    or msg.status == ChainState.STATUS_DIVERGED):
-                ok = True
-                break
-        time.sleep(0.5)  # let the recorder take the last messages
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-        for name, p, _ in reversed(procs):  # sim, controller, then the recorder
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-            if name == "sim":
-                time.sleep(0.3)
-        for _, _, log in procs:
-            log.close()
-    codes = {name: p.returncode for name, p, _ in procs}
-    if not ok:
-        raise RuntimeError(f"glide did not complete (exit codes {codes}); logs in {logdir}")
-    msg = last["msg"]
-    summary = {
-        "mcap": output, "logs": logdir, "exit_codes": codes,
-        "final_time_s": common.msg_to_time(msg.header.stamp),
-        "status": {0: "running", 1: "diverged", 2: "paused", 3: "failed"}[msg.status],
-        "roll_deg": math.degrees(msg.roll_pitch_yaw[0]),
-        "pitch_deg": math.degrees(msg.roll_pitch_yaw[1]),
-        "phi_deg": math.degrees(msg.euler[0]), "psi_deg": math.degrees(msg.euler[1]),
-    }
-    if rrd:
-        from .replay import mcap_to_rrd
+        try:
+            phase("starting the nodes")
+            for name, pkg, exe, params in (
+                    ("record", "snake_glider_sim", "record", rec_params),
+                    (controller, "snake_glider_control", controller,
+                     {"n_links": n_links, **(controller_params or {})}),
+                    ("sim", "snake_glider_sim", "sim", sim_params)):
+                children.spawn(name, _ros2_run_cmd(pkg, exe, params, namespace),
+                               os.path.join(logdir, f"{name}.log"), env)
+                summary["started"].append(name)
 
-        summary["rrd"] = os.path.splitext(output)[0] + ".rrd"
-        mcap_to_rrd(output, summary["rrd"])
-    return summary
+            # Watch the run from here: a third subscriber (the sim waits for all three), in
+            # a private context that leaves signal handling to glide.
+            os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE",
+                                  env["FASTDDS_DEFAULT_PROFILES_FILE"])
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            import rclpy
+            from rclpy.context import Context
+            from rclpy.executors import SingleThreadedExecutor
+            from rclpy.node import Node
+            from rclpy.signals import SignalHandlerOptions
+            from snake_glider_msgs.msg import ChainState
+
+            from . import common
+
+            ctx = Context()
+            rclpy.init(args=[], context=ctx, domain_id=domain,
+                       signal_handler_options=SignalHandlerOptions.NO)
+            node = Node("glide_monitor", namespace=namespace or "/", context=ctx)
+            node.create_subscription(ChainState, STATE_TOPIC,
+                                     lambda m: last.__setitem__("msg", m), 100)
+            executor = SingleThreadedExecutor(context=ctx)
+            executor.add_node(node)
+            phase("the glide")
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < timeout_s:
+                executor.spin_once(timeout_sec=0.1)
+                msg = last.get("msg")
+                if msg is not None:
+                    summary["final_time_s"] = common.msg_to_time(msg.header.stamp)
+                gone = children.failed()
+                if gone:
+                    failure = (f"{gone[0]} exited with code {gone[1]} "
+                               f"({_log_tail(os.path.join(logdir, gone[0] + '.log')) or 'no output'})")
+                    break
+                if msg is not None and (summary["final_time_s"] >= duration - 1e-6
+                                        or msg.status == ChainState.STATUS_DIVERGED):
+                    ok = True
+                    break
+            else:
+                failure = f"no end of the glide within {timeout_s:g} s"
+            if ok:
+                time.sleep(0.5)  # let the recorder take the last messages
+        finally:
+            for attempt in range(3):  # a signal in the first lines of the cleanup: again
+                try:
+                    with signals.deferred(raise_after=False):
+                        phase("stopping the nodes")
+                        # (the monitor may have been cut anywhere: its teardown must not
+                        # keep the children from being stopped)
+                        with contextlib.suppress(Exception):
+                            if executor is not None:
+                                executor.shutdown(timeout_sec=1.0)
+                            if node is not None:
+                                node.destroy_node()
+                        with contextlib.suppress(Exception):
+                            if ctx is not None:
+                                ctx.try_shutdown()
+                        executor = node = ctx = None
+                        children.stop_all()
+                    break
+                except Interrupted:
+                    continue
+            summary["exit_codes"] = children.codes()
+            summary["recorded"] = _recorded(os.path.join(logdir, "record.log"))
+        with signals.deferred():  # a signal received while stopping: now
+            pass
+        if not ok:
+            raise RuntimeError(f"glide did not complete: {failure}; logs in {logdir}")
+        msg = last["msg"]
+        summary.update({
+            "status": {0: "running", 1: "diverged", 2: "paused", 3: "failed"}.get(
+                msg.status, str(msg.status)),
+            "roll_deg": math.degrees(msg.roll_pitch_yaw[0]),
+            "pitch_deg": math.degrees(msg.roll_pitch_yaw[1]),
+            "phi_deg": math.degrees(msg.euler[0]), "psi_deg": math.degrees(msg.euler[1]),
+        })
+        if rrd:
+            phase("writing the .rrd")
+            rrd_path = bag + ".rrd"
+            try:
+                from .replay import ReplayError, mcap_to_rrd
+
+                try:
+                    mcap_to_rrd(bag, rrd_path)
+                    summary["rrd"] = rrd_path
+                except ReplayError as exc:
+                    summary["rrd_error"] = str(exc)
+            except Interrupted:
+                with contextlib.suppress(OSError):
+                    os.remove(rrd_path)  # half written
+                raise
+        phase("done")
+        return summary
+    except Interrupted as exc:
+        summary["interrupted_during"] = signals.first_phase or summary["phase"]
+        exc.summary = summary
+        raise
+
+
+def _split_ros_args(argv):
+    """(glide's own arguments, the namespace of ``--ros-args -r __ns:=NS`` or None)."""
+    own, ns, in_ros, i = [], None, False, 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif in_ros and a == "--":
+            in_ros = False
+        elif in_ros:
+            rule = argv[i + 1] if a in ("-r", "--remap") and i + 1 < len(argv) else None
+            m = re.fullmatch(r"__ns:=(.*)", rule or "")
+            if not m:
+                raise ValueError(f"--ros-args {a} {rule or ''}".rstrip() + ": glide understands "
+                                 "only '-r __ns:=NAMESPACE' (it moves the whole stack)")
+            if ns is not None and normalise_namespace(ns) != normalise_namespace(m.group(1)):
+                raise ValueError(f"two namespaces given: {ns} and {m.group(1)}")
+            ns = m.group(1)
+            i += 1
+        else:
+            own.append(a)
+        i += 1
+    return own, ns
+
+
+def _interrupted_line(exc):
+    name = signal.Signals(exc.signum).name
+    s = exc.summary or {}
+    phase = s.get("interrupted_during", "start-up")
+    where = f"during {phase}"
+    if phase == "the glide" and s.get("final_time_s") is not None:
+        where += f" (t = {s['final_time_s']:.2f} s)"
+    started = s.get("started") or []
+    if not started:
+        return f"glide: interrupted by {name} {where}; nothing was started"
+    codes = s.get("exit_codes") or {}
+    done = ", ".join(f"{n} ({codes.get(n)})" for n in reversed(started))
+    rec = s.get("recorded")
+    bag = (f"bag {s['bag']} ({rec} messages)" if rec is not None
+           else f"no finished bag at {s['bag']}")
+    return (f"glide: interrupted by {name} {where}; stopped {done}; {bag}; "
+            f"logs in {s.get('logs')}")
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="Glide: sim + controller + recorder")
+    signals = _Signals()
+    signals.install()  # before anything is started
+    try:
+        return _main(argv if argv is not None else sys.argv[1:], signals)
+    except Interrupted as exc:
+        with signals.deferred(raise_after=False):
+            print(_interrupted_line(exc), file=sys.stderr, flush=True)
+        return 128 + exc.signum
+
+
+def _main(argv, signals):
+    ap = argparse.ArgumentParser(
+        description="Glide: sim + controller + recorder as ROS 2 processes",
+        epilog="Also: --ros-args -r __ns:=NS (the same as --namespace NS).")
     ap.add_argument("--controller", choices=CONTROLLERS, default="lqr")
     ap.add_argument("--n-links", type=int, default=3)
     ap.add_argument("--duration", type=float, default=15.0, help="sim seconds")
     ap.add_argument("--phi-deg", type=float, default=30.0)
     ap.add_argument("--psi-deg", type=float, default=40.0)
-    ap.add_argument("--output", default=None, help="MCAP path (default bags/glide_*.mcap)")
+    ap.add_argument("--output", default=None,
+                    help="bag folder to write (default bags/glide_<controller>_n<N>_<time>_<pid>)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --output")
     ap.add_argument("--no-rrd", action="store_true", help="skip the Rerun recording")
     ap.add_argument("--real-time-factor", type=float, default=0.0)
     ap.add_argument("--no-lockstep", action="store_true")
-    ap.add_argument("--domain-id", type=int, default=None)
-    args = ap.parse_args([a for a in (argv if argv is not None else sys.argv[1:])
-                          if a != "--ros-args"])
+    ap.add_argument("--domain-id", type=int, default=None,
+                    help="ROS domain (default: ROS_DOMAIN_ID, else a private one)")
+    ap.add_argument("--namespace", default=None,
+                    help="namespace of sim, controller and recorder (/clock stays global)")
+    ap.add_argument("--no-clock", action="store_true",
+                    help="the sim does not publish /clock (another sim on the domain does); "
+                         "the recorder then stamps with wall time")
     try:
+        own, ros_ns = _split_ros_args(list(argv))
+    except ValueError as exc:
+        print(f"glide: error: {exc}", file=sys.stderr)
+        return 2
+    args = ap.parse_args(own)
+    ns = args.namespace
+    try:
+        if ns is not None and ros_ns is not None and \
+                normalise_namespace(ns) != normalise_namespace(ros_ns):
+            raise ValueError(f"--namespace {ns} and --ros-args -r __ns:={ros_ns} disagree")
         s = run_glide(args.controller, args.n_links, args.duration, args.phi_deg, args.psi_deg,
                       args.output, not args.no_rrd, args.domain_id, args.real_time_factor,
-                      not args.no_lockstep)
-    except (RuntimeError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+                      not args.no_lockstep, namespace=ns if ns is not None else ros_ns,
+                      publish_clock=not args.no_clock, overwrite=args.overwrite,
+                      signals=signals)
+    except ValueError as exc:
+        print(f"glide: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        print(f"glide: error: {exc}", file=sys.stderr)
         return 1
     print(f"glide ({args.controller}, n = {args.n_links}) from phi_i = {args.phi_deg:g}, "
           f"psi_i = {args.psi_deg:g} deg: {s['status']} at t = {s['final_time_s']:.2f} s")
     print(f"  final roll {s['roll_deg']:.2f} deg, pitch {s['pitch_deg']:.2f} deg "
           f"(link 1: phi {s['phi_deg']:.2f}, psi {s['psi_deg']:.2f} deg)")
-    print(f"  MCAP:  {s['mcap']}")
+    print(f"  ROS domain {s['domain_id']} ({s['domain_source']}), namespace {s['namespace']}")
+    rec = s.get("recorded")
+    print(f"  bag:   {s['bag']}" + (f"  ({rec} messages)" if rec is not None else ""))
+    print(f"  logs:  {s['logs']}")
     if "rrd" in s:
         print(f"  Rerun: {s['rrd']}   view: .venv/bin/rerun {s['rrd']}")
-    print(f"  replay any MCAP: ros2 run snake_glider_sim replay {s['mcap']} --output out.rrd")
+    print(f"  replay: ros2 run snake_glider_sim replay {s['bag']} --output out.rrd")
+    if "rrd_error" in s:
+        print(f"glide: error: .rrd not written: {s['rrd_error']}", file=sys.stderr)
+        return 1
     return 0 if s["status"] != "diverged" else 1
 
 

@@ -90,48 +90,165 @@ def mcap_to_rrd(mcap_path, rrd_path):
     return len(states), warning
 
 
-#: Where ``--serve`` listens: loopback only.
+#: Where ``--serve`` listens: loopback only; the ports are the defaults of --grpc-port and
+#: --web-port.
 SERVE_BIND, SERVE_GRPC_PORT, SERVE_WEB_PORT = "127.0.0.1", 9876, 9090
+#: Seconds the rerun server gets to exit after SIGINT, then after SIGTERM, before SIGKILL.
+SERVE_STOP_TIMEOUTS = (5.0, 3.0)
+#: Signals that stop ``replay`` (and the server it started).
+SERVE_STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 
 
-def serve(mcap_path, rrd_path=None):
-    """Convert, then serve the recording with the rerun CLI bound to 127.0.0.1 (the Python
-    SDK's server has no bind option). Blocks until Ctrl-C."""
+def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WEB_PORT):
+    """Convert, then serve the recording with the rerun viewer binary bound to 127.0.0.1 (the
+    Python SDK's server has no bind option), in its own process group. Blocks until SIGINT,
+    SIGTERM or SIGHUP, then stops the server and everything in its group and returns 0.
+    Raises ReplayError when a port is taken or the server fails."""
+    import importlib.util
+    import shutil
+    import signal
+    import socket
     import subprocess
     import tempfile
+    import time
 
-    rrd_path = rrd_path or os.path.join(tempfile.mkdtemp(prefix="snake_glider_"), "replay.rrd")
-    count, warning = mcap_to_rrd(mcap_path, rrd_path)
-    if warning:
-        print(f"replay: warning: {warning}", file=sys.stderr)
-    rerun = os.path.join(os.path.dirname(sys.executable), "rerun")
-    cmd = [rerun, "--serve-web", "--bind", SERVE_BIND, "--port", str(SERVE_GRPC_PORT),
-           "--web-viewer-port", str(SERVE_WEB_PORT), rrd_path]
-    print(f"replay: {count} states; web viewer on http://{SERVE_BIND}:{SERVE_WEB_PORT} "
-          f"(gRPC {SERVE_BIND}:{SERVE_GRPC_PORT}); Ctrl-C to stop", flush=True)
+    from .glide import stop_group
+
+    ports = {"--grpc-port": grpc_port, "--web-port": web_port}
+    for opt, port in ports.items():
+        if not isinstance(port, int) or not 1 <= port <= 65535:
+            raise ReplayError(f"{opt} {port}: a port is 1..65535")
+    if grpc_port == web_port:
+        raise ReplayError(f"--grpc-port and --web-port are both {grpc_port}")
+    for opt, port in ports.items():  # before the (slow) conversion: say so at once
+        with socket.socket() as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does
+            try:
+                s.bind((SERVE_BIND, port))
+            except OSError as exc:
+                raise ReplayError(f"{SERVE_BIND}:{port} ({opt}) is not free "
+                                  f"({exc.strerror}); pick another with {opt}") from None
+    tmpdir = None
+    if rrd_path is None:
+        tmpdir = tempfile.mkdtemp(prefix="snake_glider_serve_")
+        rrd_path = os.path.join(tmpdir, "replay.rrd")
+    stop, proc = [], None
+    previous = {}
     try:
-        return subprocess.call(cmd, env={**os.environ, "RERUN_ANALYTICS": "0"})
-    except KeyboardInterrupt:
+        count, warning = mcap_to_rrd(mcap_path, rrd_path)
+        if warning:
+            print(f"replay: warning: {warning}", file=sys.stderr)
+        # The viewer binary itself: the `rerun` script in the venv is a Python wrapper that
+        # runs it as a child (a signal to the wrapper alone would orphan the server).
+        spec = importlib.util.find_spec("rerun_cli")
+        rerun = os.path.join(os.path.dirname(spec.origin), "rerun") if spec else ""
+        if not os.access(rerun, os.X_OK):
+            rerun = os.path.join(os.path.dirname(sys.executable), "rerun")
+        cmd = [rerun, "--serve-web", "--bind", SERVE_BIND, "--port", str(grpc_port),
+               "--web-viewer-port", str(web_port), rrd_path]
+        # From here a stop signal is only noted: the loop below stops the server.
+        for name in SERVE_STOP_SIGNALS:
+            sig = getattr(signal, name)
+            previous[sig] = signal.signal(sig, lambda signum, frame: stop.append(signum))
+        proc = subprocess.Popen(cmd, env={**os.environ, "RERUN_ANALYTICS": "0"},
+                                stdin=subprocess.DEVNULL, process_group=0)
+        print(f"replay: {count} states; web viewer on http://{SERVE_BIND}:{web_port} "
+              f"(gRPC {SERVE_BIND}:{grpc_port}); Ctrl-C to stop", flush=True)
+        while not stop and proc.poll() is None:
+            time.sleep(0.1)
+        if not stop:
+            raise ReplayError(f"the rerun server exited with code {proc.returncode}")
         return 0
+    finally:
+        if proc is not None:
+            stop_group(proc, SERVE_STOP_TIMEOUTS, lambda: len(stop))
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if tmpdir is not None:
+            shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="Replay a snake_glider MCAP into Rerun")
-    ap.add_argument("mcap")
-    ap.add_argument("--output", help="the .rrd to write (default: next to the MCAP)")
+    import signal
+
+    caught = []
+
+    def interrupt(signum, frame):
+        caught.append(signum)
+        raise KeyboardInterrupt
+
+    for name in SERVE_STOP_SIGNALS:  # SIGTERM and SIGHUP too end in one line, not a trace
+        signal.signal(getattr(signal, name), interrupt)
+
+    ap = argparse.ArgumentParser(description="Replay a snake_glider recording into Rerun")
+    ap.add_argument("mcap", metavar="BAG", help="a bag folder (what record writes) or a .mcap")
+    ap.add_argument("--output", help="the .rrd to write (default: BAG.rrd, next to the bag); "
+                                     "never the input, never inside the input bag folder")
     ap.add_argument("--serve", action="store_true",
                     help="serve the recording to a viewer on 127.0.0.1 instead of writing it")
+    ap.add_argument("--grpc-port", type=int, default=SERVE_GRPC_PORT,
+                    help=f"--serve: gRPC port (default {SERVE_GRPC_PORT})")
+    ap.add_argument("--web-port", type=int, default=SERVE_WEB_PORT,
+                    help=f"--serve: web viewer port (default {SERVE_WEB_PORT})")
     args = ap.parse_args(argv)
+
+    def check_output(src, out):
+        """Refuse (ReplayError) an output that is the input, lies in the input bag folder, is
+        an MCAP recording, a directory, or cannot be written."""
+        if os.path.isdir(out):
+            raise ReplayError(f"--output {out} is a directory; give a .rrd file name")
+        real_out, real_src = os.path.realpath(out), os.path.realpath(src)
+        if os.path.isdir(src):
+            if real_out == real_src or real_out.startswith(real_src.rstrip(os.sep) + os.sep):
+                raise ReplayError(f"--output {out} is inside the input bag folder {src}; "
+                                  f"write the .rrd elsewhere")
+        elif real_out == real_src or (os.path.exists(src) and os.path.exists(out)
+                                      and os.path.samefile(src, out)):
+            raise ReplayError(f"--output {out} is the input; replay never writes over its "
+                              f"input")
+        if os.path.isfile(out):
+            with open(out, "rb") as fh:
+                if fh.read(8) == b"\x89MCAP0\r\n":
+                    raise ReplayError(f"--output {out} is an MCAP recording; replay does not "
+                                      f"write over recordings")
+        parent = os.path.dirname(os.path.abspath(out))
+        if not os.path.isdir(parent):
+            raise ReplayError(f"--output {out}: no directory {parent}")
+        existed = os.path.lexists(out)
+        try:  # (as root, os.access says yes to nearly everything: try it)
+            with open(out, "ab"):
+                pass
+        except OSError as exc:
+            raise ReplayError(f"--output {out}: cannot write ({exc.strerror})") from None
+        if not existed:
+            os.remove(out)
+
+    out, converting = None, False
     try:
+        if args.output is not None:
+            out = args.output
+        elif not args.serve:
+            out = (args.mcap.rstrip(os.sep) if os.path.isdir(args.mcap)
+                   else os.path.splitext(args.mcap)[0]) + ".rrd"
+        if out is not None:
+            check_output(args.mcap, out)
+        converting = out is not None
         if args.serve:
-            return serve(args.mcap, args.output)
-        out = args.output or os.path.splitext(args.mcap)[0] + ".rrd"
+            return serve(args.mcap, out, args.grpc_port, args.web_port)
         count, warning = mcap_to_rrd(args.mcap, out)
     except ReplayError as exc:
         print(f"replay: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        return 0
+        signum = caught[-1] if caught else signal.SIGINT
+        if converting:
+            try:
+                os.remove(out)  # half written
+            except OSError:
+                pass
+        print(f"replay: interrupted by {signal.Signals(signum).name}"
+              + (f"; {out} not written" if converting else ""), file=sys.stderr)
+        return 128 + signum
     if warning:
         print(f"replay: warning: {warning}", file=sys.stderr)
     print(f"replay: {count} states -> {out}")
