@@ -295,27 +295,53 @@ def test_network_exposure_localhost_only(tmp_path):
         assert rtps and all(addr.startswith("127.0.0.1:") for addr in rtps), rtps
     finally:
         stop(sim)
-    example = os.path.join(REPO, "bags", "example", "lqr_n3_3s.mcap")
+    example = os.path.join(REPO, "bags", "example", "lqr_n3_3s")
+    # Free ports (the defaults 9876/9090 may be taken by anything on the machine).
+    import socket
+
+    socks = [socket.socket() for _ in range(2)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    grpc, web = (str(s.getsockname()[1]) for s in socks)
+    for s in socks:
+        s.close()
+
+    def bound():
+        lines = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
+        return sorted(addr for addr in (line.split()[3] for line in lines.splitlines())
+                      if addr.rsplit(":", 1)[1] in (grpc, web))
+
     srv = subprocess.Popen([sys.executable, "-m", "snake_glider_sim.ros2_run", "run",
-                            "snake_glider_sim", "replay", example, "--serve", "--output",
-                            str(tmp_path / "serve.rrd")], env=ros_env(0), cwd=REPO,
+                            "snake_glider_sim", "replay", example, "--serve", "--grpc-port",
+                            grpc, "--web-port", web, "--output", str(tmp_path / "serve.rrd")],
+                           env=ros_env(0), cwd=REPO, start_new_session=True,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        listening = ""
-        for _ in range(60):
+        ports = []
+        for _ in range(120):
             time.sleep(0.5)
-            listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
-            if ":9090" in listening and ":9876" in listening:
+            ports = bound()
+            if len(ports) == 2 or srv.poll() is not None:
                 break
-        ports = [line.split()[3] for line in listening.splitlines()
-                 if line.split()[3].endswith((":9090", ":9876"))]
-        assert sorted(ports) == ["127.0.0.1:9090", "127.0.0.1:9876"], listening
+        assert ports == sorted([f"127.0.0.1:{grpc}", f"127.0.0.1:{web}"]), ports
     finally:
         srv.send_signal(signal.SIGINT)
         try:
-            srv.wait(timeout=20)
+            out, _ = srv.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             srv.kill()
+            out, _ = srv.communicate()
+    # Stopping replay stopped its rerun server: nothing is left in its session, ports free.
+    assert srv.returncode == 0 and "Traceback" not in out, out
+    session = []
+    for name in os.listdir("/proc"):
+        try:
+            fields = open(f"/proc/{name}/stat").read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if fields[0] not in "ZX" and int(fields[3]) == srv.pid:
+            session.append(name)
+    assert session == [] and bound() == [], (session, bound())
 
 
 def test_load_1khz_as_fast_as_possible_records_everything(tmp_path):
