@@ -7,6 +7,9 @@ and that law. Joints are addressed by name.
 """
 from __future__ import annotations
 
+import math
+import time
+
 import numpy as np
 
 from snake_glider_sim.nodes import common
@@ -43,6 +46,7 @@ class ControllerNode(Node):
         self.fixed_n = n
         self.callback_errors = 0
         self.refused = 0
+        self._last_logged = {}
         self.model = None
         self._built = {}  # n -> (model, law, gait): a chain that changes n back is not rebuilt
         self.pub = self.create_publisher(JointCommand, common.COMMAND_TOPIC, 10)
@@ -60,20 +64,29 @@ class ControllerNode(Node):
             self.get_logger().info(f"{self.get_name()}: ready for n_links={n}")
         self.model, self.law, self.gait = self._built[n]
 
-    def _refuse(self, reason):
+    #: Seconds between two log lines of one kind of refusal (a bad publisher at 100 Hz
+    #: must not flood the log; each kind still shows up).
+    LOG_EVERY_S = 5.0
+
+    def _refuse(self, kind, reason):
+        """Count a refused state; log it unless the same kind was logged < LOG_EVERY_S ago."""
         self.refused += 1
-        self.get_logger().error(f"state refused: {reason}", throttle_duration_sec=5.0)
+        now = time.monotonic()
+        if now - self._last_logged.get(kind, -math.inf) >= self.LOG_EVERY_S:
+            self._last_logged[kind] = now
+            self.get_logger().error(f"state refused ({kind}): {reason} [{self.refused} "
+                                    f"refused so far]")
 
     def _on_raw_state(self, raw):
         if len(raw) > self.MAX_STATE_BYTES:
-            return self._refuse(f"{len(raw)} bytes, larger than any state of at most "
+            return self._refuse("oversized", f"{len(raw)} bytes, larger than any state of at most "
                                 f"{common.MAX_LINKS} links ({self.MAX_STATE_BYTES} bytes)")
         from rclpy.serialization import deserialize_message
 
         try:
             msg = deserialize_message(raw, ChainState)
         except Exception as exc:  # (pybind11 raises plain RuntimeError / TypeError here)
-            return self._refuse(f"cannot be deserialised ({type(exc).__name__})")
+            return self._refuse("malformed", f"cannot be deserialised ({type(exc).__name__})")
         return self._on_state(msg)
 
     def _on_state(self, msg):
@@ -81,11 +94,11 @@ class ControllerNode(Node):
             return
         n = int(msg.n_links)
         if not self.min_links <= n <= common.MAX_LINKS:
-            return self._refuse(f"n_links={n}: {self.get_name()} needs "
+            return self._refuse("n_links", f"n_links={n}: {self.get_name()} needs "
                                 f"{self.min_links}..{common.MAX_LINKS}")
         if self.model is None or n != self.model.n:
             if self.fixed_n:
-                return self._refuse(f"n_links={n}, this controller's parameter n_links is "
+                return self._refuse("n_links", f"n_links={n}, this controller's parameter n_links is "
                                     f"{self.fixed_n}")
             try:
                 if self.model is not None:
@@ -93,7 +106,7 @@ class ControllerNode(Node):
                                               f"built for {self.model.n}; rebuilding")
                 self._build(n)
             except (ModelInputError, ValueError, np.linalg.LinAlgError) as exc:
-                return self._refuse(f"cannot build the law for n_links={n}: {exc}")
+                return self._refuse("law", f"cannot build the law for n_links={n}: {exc}")
         t = common.msg_to_time(msg.header.stamp)
         cmd = JointCommand()
         cmd.header.stamp = msg.header.stamp
@@ -103,11 +116,11 @@ class ControllerNode(Node):
             # (make_state checks the array lengths against n_links and finiteness)
             self.fill(cmd, t, common.state_from_msg(self.model, msg))
         except ModelInputError as exc:
-            return self._refuse(str(exc))
+            return self._refuse("state", str(exc))
         values = list(cmd.effort) + list(cmd.position) + list(cmd.velocity) + \
             list(cmd.acceleration)
         if not np.all(np.isfinite(values)):
-            return self._refuse("the law gives a non-finite command for this state")
+            return self._refuse("law", "the law gives a non-finite command for this state")
         self.pub.publish(cmd)
 
 

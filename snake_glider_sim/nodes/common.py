@@ -115,6 +115,25 @@ def guarded(node, callback, parameters=False):
     return wrapper
 
 
+_libc = []
+
+
+def release_free_memory():
+    """Give freed heap memory back to the OS (glibc malloc_trim). A flood of refused large
+    messages leaves the heap grown by their buffers (glibc raises its mmap threshold after
+    freeing big blocks, so later ones come from the heap); trimming returns it. No-op off
+    glibc."""
+    import ctypes
+
+    if not _libc:
+        try:
+            _libc.append(ctypes.CDLL("libc.so.6").malloc_trim)
+        except (OSError, AttributeError):
+            _libc.append(None)
+    if _libc[0] is not None:
+        _libc[0](0)
+
+
 def _params_file_error(argv):
     """A one-line reason if a ``--params-file`` argument names a missing or malformed YAML
     file (rcl's own error names neither the problem's line nor the file clearly), else None."""

@@ -203,9 +203,11 @@ class SimNode(Node):
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, 10)
                           if self.cfg["publish_clock"] else None)
         # Raw (serialized) commands: the size is checked before rclpy builds Python lists
-        # of a possibly enormous message (see _on_raw_command).
+        # of a possibly enormous message (see _on_raw_command). Depth 1: the command is held
+        # (zero-order hold), only the newest counts, and the DDS reader's history keeps
+        # (and keeps the memory of) at most one sample of a flood.
         self.create_subscription(JointCommand, common.COMMAND_TOPIC,
-                                 common.guarded(self, self._on_raw_command), 10, raw=True)
+                                 common.guarded(self, self._on_raw_command), 1, raw=True)
         self.create_service(Reset, "reset", common.guarded(self, self._on_reset))
         self.create_service(Trigger, "pause", common.guarded(self, self._on_pause))
         self.create_service(Trigger, "resume", common.guarded(self, self._on_resume))
@@ -218,6 +220,7 @@ class SimNode(Node):
 
         self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS_TOPIC, 10)
         self.refused = {kind: 0 for kind in self.REFUSALS}
+        self._oversized_trimmed = 0
         self._warned = set()
         self.accepted = 0
         self.watchdog_trips = 0
@@ -426,6 +429,9 @@ class SimNode(Node):
             self.watchdog_tripped = False
 
     def _publish_diagnostics(self):
+        if self.refused["oversized"] != self._oversized_trimmed:
+            self._oversized_trimmed = self.refused["oversized"]
+            common.release_free_memory()  # (after a flood of big commands only: ~ms)
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         st = DiagnosticStatus()
@@ -663,12 +669,12 @@ class SimNode(Node):
         response.success = False
         if not self.paused:
             response.message = "step needs a paused simulator"
-        elif self.status != ChainState.STATUS_RUNNING:
-            response.message = "the chain has diverged (or failed): reset first"
         elif n > MAX_STEP_PERIODS:
             # One call blocks every other callback: bounded, call again for more.
             response.message = (f"step: steps must be at most {MAX_STEP_PERIODS} per call, "
                                 f"got {n}; call again for more")
+        elif self.status != ChainState.STATUS_RUNNING:
+            response.message = "the chain has diverged (or failed): reset first"
         else:
             done = 0
             while done < n:
