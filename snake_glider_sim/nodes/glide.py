@@ -491,7 +491,8 @@ def _interrupted_line(exc):
     rec = s.get("recorded")
     bag = (f"bag {s['bag']} ({rec} messages)" if rec is not None
            else f"no finished bag at {s['bag']}")
-    return (f"glide: interrupted by {name} {where}; stopped {done}; {bag}; "
+    rrd = (f"; no .rrd (replay {s['bag']} writes it)" if phase == "writing the .rrd" else "")
+    return (f"glide: interrupted by {name} {where}; stopped {done}; {bag}{rrd}; "
             f"logs in {s.get('logs')}")
 
 
