@@ -167,6 +167,14 @@ def bag_topics(folder):
     return {c.topic: counts.get(cid, 0) for cid, c in summary.channels.items()}
 
 
+def bag_end_time(folder):
+    from mcap.reader import make_reader
+
+    mcap = [f for f in os.listdir(folder) if f.endswith(".mcap")][0]
+    with open(os.path.join(folder, mcap), "rb") as fh:
+        return make_reader(fh).get_summary().statistics.message_end_time
+
+
 # --- glide: a stop signal at any moment stops everything it started ----------------------
 
 @pytest.mark.parametrize("sig,delay", [(signal.SIGINT, 0.3), (signal.SIGTERM, 0.3),
@@ -230,6 +238,7 @@ def test_glide_domain_namespace_and_outputs(tmp_path, launch):
     topics = bag_topics(bag)
     assert topics.get("/robot1/state", 0) >= 101 and "/state" not in topics, topics
     assert topics.get("/clock", 0) > 0, topics
+    assert bag_end_time(bag) < 10e9  # log_time is sim time (use_sim_time), not wall time
     assert g.leftovers() == []
 
 
