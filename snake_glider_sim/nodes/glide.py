@@ -374,6 +374,8 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                      lambda m: last.__setitem__("msg", m), 100)
             executor = SingleThreadedExecutor(context=ctx)
             executor.add_node(node)
+            # (a diverged or failed sim freezes: its time will not reach the duration)
+            ended = {ChainState.STATUS_DIVERGED, ChainState.STATUS_FAILED}
             phase("the glide")
             t0 = time.monotonic()
             while time.monotonic() - t0 < timeout_s:
@@ -387,7 +389,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                f"({_log_tail(os.path.join(logdir, gone[0] + '.log')) or 'no output'})")
                     break
                 if msg is not None and (summary["final_time_s"] >= duration - 1e-6
-                                        or msg.status == ChainState.STATUS_DIVERGED):
+                                        or msg.status in ended):
                     ok = True
                     break
             else:
@@ -565,7 +567,7 @@ def _main(argv, signals):
     if "rrd_error" in s:
         print(f"glide: error: .rrd not written: {s['rrd_error']}", file=sys.stderr)
         return 1
-    return 0 if s["status"] != "diverged" else 1
+    return 0 if s["status"] not in ("diverged", "failed") else 1
 
 
 if __name__ == "__main__":
