@@ -242,6 +242,25 @@ def test_glide_domain_namespace_and_outputs(tmp_path, launch):
     assert g.leftovers() == []
 
 
+def test_two_robots_on_one_domain(tmp_path, launch):
+    """The README's two-robot snippet: two glides on one domain in /robot1 and /robot2, the
+    second without a /clock of its own; each bag has its own robot's topics."""
+    domain = new_domain()
+    g1 = launch("glide", "--duration", "1", "--no-rrd", "--namespace", "/robot1",
+                "--output", str(tmp_path / "robot1"), domain=domain)
+    g2 = launch("glide", "--duration", "1", "--no-rrd", "--namespace", "/robot2", "--no-clock",
+                "--controller", "torque_undulation", "--output", str(tmp_path / "robot2"),
+                domain=domain)
+    (rc1, out1), (rc2, out2) = g1.finish(timeout=120), g2.finish(timeout=120)
+    assert rc1 == 0 and rc2 == 0, (out1, out2)
+    t1, t2 = bag_topics(tmp_path / "robot1"), bag_topics(tmp_path / "robot2")
+    assert t1.get("/robot1/state", 0) >= 101 and "/robot2/state" not in t1, t1
+    assert t2.get("/robot2/state", 0) >= 101 and "/robot1/state" not in t2, t2
+    assert bag_end_time(tmp_path / "robot1") < 10e9  # sim time from its own /clock
+    assert bag_end_time(tmp_path / "robot2") > 1e18  # wall time: no clock of its own
+    assert g1.leftovers() == [] and g2.leftovers() == []
+
+
 @pytest.mark.parametrize("case", ["mcap_name", "exists", "ros_args", "namespace", "domain"])
 def test_glide_refuses_bad_arguments_in_one_line(tmp_path, launch, case):
     (tmp_path / "taken").mkdir()
