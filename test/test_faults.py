@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import (REPO, Monitor, new_domain, published_count, ros_env, start, stamp,
-                         stop)
+from ros_helpers import (REPO, Monitor, bag_mcap, new_domain, published_count, ros_env, start,
+                         stamp, stop)
 
 pytestmark = pytest.mark.ros
 
@@ -242,8 +242,9 @@ def test_recorder_signals(tmp_path, sig):
     from mcap.reader import make_reader
 
     domain = new_domain()
-    out = tmp_path / "rec.mcap"
-    rec = start("snake_glider_sim", "record", {"output": str(out), "chunk_size": 16384},
+    folder = tmp_path / "rec"
+    out = bag_mcap(folder)
+    rec = start("snake_glider_sim", "record", {"output": str(folder), "chunk_size": 16384},
                 domain, tmp_path / "rec.log")
     time.sleep(2.0)
     sim = start("snake_glider_sim", "sim", {"initial_condition": "fixed_point",
@@ -349,8 +350,10 @@ def test_load_1khz_as_fast_as_possible_records_everything(tmp_path):
     from mcap.reader import make_reader
 
     domain = new_domain()
-    out = tmp_path / "load.mcap"
-    rec = start("snake_glider_sim", "record", {"output": str(out)}, domain, tmp_path / "rec.log")
+    folder = tmp_path / "load"
+    out = bag_mcap(folder)
+    rec = start("snake_glider_sim", "record", {"output": str(folder)}, domain,
+                tmp_path / "rec.log")
     time.sleep(2.0)
     sim_log = tmp_path / "sim.log"
     sim = start("snake_glider_sim", "sim", {"rate_hz": 1000.0, "real_time_factor": 0.0,

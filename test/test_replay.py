@@ -7,7 +7,8 @@ import pytest
 
 from ros_helpers import REPO, ros_env
 
-EXAMPLE = os.path.join(REPO, "bags", "example", "lqr_n3_3s.mcap")
+EXAMPLE = os.path.join(REPO, "bags", "example", "lqr_n3_3s")  # a rosbag2 bag folder
+EXAMPLE_MCAP = os.path.join(EXAMPLE, "lqr_n3_3s_0.mcap")
 
 
 def run_replay(*args):
@@ -44,7 +45,7 @@ def test_bad_files_give_clear_errors(tmp_path, kind):
     elif kind == "not_mcap":
         path.write_text("hello, this is not a recording\n")
     elif kind == "truncated":
-        data = open(EXAMPLE, "rb").read()
+        data = open(EXAMPLE_MCAP, "rb").read()
         path.write_bytes(data[: len(data) // 2])
     r = run_replay(str(path), "--output", str(tmp_path / "out.rrd"))
     assert "Traceback" not in r.stderr, r.stderr
@@ -72,3 +73,61 @@ def test_file_without_chain_states(tmp_path):
         w.finish()
     r = run_replay(str(path))
     assert r.returncode == 2 and "no snake_glider_msgs/msg/ChainState" in r.stderr
+
+
+def test_example_bag_folder_and_its_mcap_replay_alike(tmp_path):
+    a = run_replay(EXAMPLE, "--output", str(tmp_path / "a.rrd"))
+    b = run_replay(EXAMPLE_MCAP, "--output", str(tmp_path / "b.rrd"))
+    assert a.returncode == 0 and b.returncode == 0, (a.stderr, b.stderr)
+    assert a.stdout.split("->")[0] == b.stdout.split("->")[0]  # "replay: N states"
+
+
+def _copy_with(path, state_schema=None, encoding="cdr", mutate=None, topics=("/state",)):
+    """A copy of the example with the ChainState channel altered (a hostile recording)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(EXAMPLE_MCAP, "rb") as fin, open(path, "wb") as fout:
+        reader = make_reader(fin)
+        summary = reader.get_summary()
+        w = Writer(fout)
+        w.start(profile="ros2")
+        schema = next(s for s in summary.schemas.values()
+                      if s.name == "snake_glider_msgs/msg/ChainState")
+        sid = w.register_schema(schema.name, "ros2msg", state_schema or schema.data)
+        cids = [w.register_channel(t, encoding, sid) for t in topics]
+        for _, channel, message in reader.iter_messages(topics=["/state"]):
+            data = mutate(message.data) if mutate else message.data
+            for cid in cids:
+                w.add_message(cid, message.log_time, data, message.publish_time)
+        w.finish()
+
+
+@pytest.mark.parametrize("attack", ["other_type", "json_encoding", "short_arrays",
+                                    "garbage_bytes", "two_state_topics"])
+def test_hostile_recordings_give_one_line(tmp_path, attack):
+    path = str(tmp_path / "bad.mcap")
+
+    def short_arrays(data):
+        # n_links (uint32 after header, status, step) claims 7 links; arrays hold 3.
+        import struct
+
+        (length,) = struct.unpack_from("<I", data, 12)
+        pos = 4 + (((16 + length + 1 - 4) + 7) // 8) * 8 + 8
+        return data[:pos] + struct.pack("<I", 7) + data[pos + 4:]
+
+    kwargs = {"other_type": dict(state_schema=b"int32 x\n"),
+              "json_encoding": dict(encoding="json"),
+              "short_arrays": dict(mutate=short_arrays),
+              "garbage_bytes": dict(mutate=lambda d: d[:4] + bytes(len(d) - 4)[:9]),
+              "two_state_topics": dict(topics=("/robot1/state", "/robot2/state"))}[attack]
+    _copy_with(path, **kwargs)
+    r = run_replay(path, "--output", str(tmp_path / "out.rrd"))
+    assert "Traceback" not in r.stderr, r.stderr
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("replay: error:"), r.stderr
+    expected = {"other_type": "none of the", "json_encoding": "encoding 'json'",
+                "short_arrays": "none of the", "garbage_bytes": "none of the",
+                "two_state_topics": "several state topics"}[attack]
+    assert expected in lines[0], lines[0]
