@@ -6,7 +6,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from ros_helpers import Monitor, new_domain, published_count, ros_env, start, stamp, stop
+from ros_helpers import (Monitor, bag_mcap, new_domain, published_count, ros_env, start, stamp,
+                         stop)
 
 pytestmark = pytest.mark.ros
 
@@ -14,8 +15,9 @@ pytestmark = pytest.mark.ros
 def test_glide_lqr_converges_and_mcap_has_every_message(tmp_path):
     from snake_glider_sim.nodes.glide import run_glide
 
-    out = str(tmp_path / "glide.mcap")
-    s = run_glide("lqr", 3, 15.0, 30.0, 40.0, output=out, rrd=True, domain_id=new_domain())
+    folder = str(tmp_path / "glide")
+    out = bag_mcap(folder)
+    s = run_glide("lqr", 3, 15.0, 30.0, 40.0, output=folder, rrd=True, domain_id=new_domain())
     assert s["status"] == "running" and s["final_time_s"] == pytest.approx(15.0)
     assert abs(s["phi_deg"]) < 0.5 and abs(s["psi_deg"]) < 0.5  # converged (fig. 3)
     assert all(code == 0 for code in s["exit_codes"].values()), s["exit_codes"]
