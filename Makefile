@@ -7,11 +7,11 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.setup-stamp
-# Keep everything local and quiet: DDS on localhost, logs in the project, no analytics.
+# Keep everything local and quiet: DDS on localhost, logs in the project. (Rerun's analytics:
+# every rerun CLI we start gets XDG dirs where they are disabled, nodes/rerun_env.py.)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export FASTDDS_DEFAULT_PROFILES_FILE := $(CURDIR)/snake_glider_sim/data/fastdds_localhost.xml
 export ROS_LOG_DIR := $(CURDIR)/build/ros_log
-export RERUN_ANALYTICS := 0
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
 .PHONY: setup glide test bench reproduce example-bag clean

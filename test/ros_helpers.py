@@ -21,7 +21,9 @@ def ros_env(domain):
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                FASTDDS_DEFAULT_PROFILES_FILE=os.path.join(
                    REPO, "snake_glider_sim", "data", "fastdds_localhost.xml"),
-               ROS_LOG_DIR=os.path.join(REPO, "build", "ros_log"), RERUN_ANALYTICS="0")
+               ROS_LOG_DIR=os.path.join(REPO, "build", "ros_log"),
+               # rerun CLIs started through rerun_env.analytics_off_env: analytics off there
+               SNAKE_GLIDER_RERUN_HOME=os.path.join(REPO, "build", "rerun_home"))
     return env
 
 

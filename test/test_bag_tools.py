@@ -131,8 +131,11 @@ def test_rerun_mcap_loader_resolves_every_type(bag, tmp_path):
     import rerun.chunk as rc
 
     out = tmp_path / "conv.rrd"
+    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+
     conv = subprocess.run([RERUN, "mcap", "convert", bag_mcap(bag), "-o", str(out)],
-                          capture_output=True, text=True, env=ros_env(0), timeout=300)
+                          capture_output=True, text=True, env=analytics_off_env(ros_env(0)),
+                          timeout=300)
     assert conv.returncode == 0, conv.stderr[-2000:]
     assert "cannot be resolved" not in conv.stderr, conv.stderr[-3000:]
     counts = _file_counts(bag_mcap(bag))

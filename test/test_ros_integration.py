@@ -58,9 +58,12 @@ def test_glide_lqr_converges_and_mcap_has_every_message(tmp_path):
     assert n_all == sum(counts.values())
 
     # rerun's own MCAP importer accepts the file.
+    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+
     rerun = os.path.join(os.path.dirname(os.sys.executable), "rerun")
     conv = subprocess.run([rerun, "mcap", "convert", out, "-o", str(tmp_path / "conv.rrd")],
-                          capture_output=True, text=True, env=ros_env(0), timeout=300)
+                          capture_output=True, text=True,
+                          env=analytics_off_env(ros_env(0)), timeout=300)
     assert conv.returncode == 0, conv.stderr[-2000:]
     assert os.path.getsize(tmp_path / "conv.rrd") > 1000
 

@@ -18,7 +18,6 @@ import math
 import os
 import sys
 
-os.environ.setdefault("RERUN_ANALYTICS", "0")  # never send usage data
 
 
 from .bag import ReplayError, read_states  # noqa: E402  (ReplayError: part of this API)
@@ -150,7 +149,9 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
         for name in SERVE_STOP_SIGNALS:
             sig = getattr(signal, name)
             previous[sig] = signal.signal(sig, lambda signum, frame: stop.append(signum))
-        proc = subprocess.Popen(cmd, env={**os.environ, "RERUN_ANALYTICS": "0"},
+        from .rerun_env import analytics_off_env
+
+        proc = subprocess.Popen(cmd, env=analytics_off_env(),
                                 stdin=subprocess.DEVNULL, process_group=0)
         print(f"replay: {count} states; web viewer on http://{SERVE_BIND}:{web_port} "
               f"(gRPC {SERVE_BIND}:{grpc_port}); Ctrl-C to stop", flush=True)
