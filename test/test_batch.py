@@ -1,4 +1,5 @@
-"""The batched right-hand side equals the reference one (to round-off)."""
+"""The batched right-hand side (compiled) equals the NumPy reference (to round-off), and the
+reference backend of the batch API is the reference itself."""
 import numpy as np
 import pytest
 
@@ -17,9 +18,11 @@ def test_batch_matches_reference(n, aero):
                                    theta=rng.uniform(-2, 2, n - 1),
                                    theta_dot=rng.normal(0, 2, n - 1)) for _ in range(B)])
     T = rng.normal(0, 1e-3, (B, n - 1))
-    ref = np.stack([model.derivatives(0, X[i], T[i]) for i in range(B)])
+    oracle = ChainModel(n, aerodynamics=aero, backend="reference")
+    ref = np.stack([oracle.derivatives(0, X[i], T[i]) for i in range(B)])
     got = batch_derivatives(model, X, T)
     assert np.allclose(got, ref, rtol=1e-11, atol=1e-11 * np.abs(ref).max())
+    assert np.array_equal(batch_derivatives(oracle, X, T), ref)
 
 
 def test_batch_bad_input():

@@ -17,7 +17,8 @@ from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveG
                                     initial_state, lqr_controller, simulate,
                                     torque_undulation_controller)
 from snake_glider_sim.model import fast
-from snake_glider_sim.model.simulate import passive_initial_state, simulate_batch
+from snake_glider_sim.model.simulate import (passive_initial_state, rk4_period, rk4_step,
+                                             simulate_batch)
 
 
 def random_state(model, rng):
@@ -54,6 +55,43 @@ def test_batched_kernel_equals_single_calls():
     batched = fast.rhs_torque_batch(model._plant, X, T)
     single = np.array([model.derivatives(0.0, x, t) for x, t in zip(X, T)])
     assert np.array_equal(batched, single)
+
+
+@pytest.mark.parametrize("n", [3, 20])
+def test_compiled_rk4_period_equals_rk4_steps(n):
+    """The simulator's one-call period (n_sub RK4 substeps in the kernel) takes the very steps
+    of rk4_step from Python (same numbers, bit for bit), in torque and prescribed-shape mode;
+    the reference backend's period is rk4_step on the NumPy right-hand side."""
+    model = ChainModel(n)
+    ref = ChainModel(n, backend="reference")
+    fp = model.fixed_point()
+    rng = np.random.default_rng(n)
+    x0 = initial_state(model, fp, 20.0, 10.0)
+    tau = fp.torque + rng.normal(0, 1e-3, n - 1)
+    dt, n_sub = 1e-3, 10
+    x = x0
+    for _ in range(n_sub):
+        x = rk4_step(model, x, dt, tau=tau)
+    got, done = rk4_period(model, x0, dt, n_sub, tau=tau)
+    assert done == n_sub and np.array_equal(got, x)
+    got_ref, done = rk4_period(ref, x0, dt, n_sub, tau=tau)
+    assert done == n_sub and np.allclose(got_ref, x, rtol=1e-10, atol=1e-12)
+
+    s = model.slices
+    th, thd, thdd = x0[s["theta"]] + 0.1, rng.normal(0, 1, n - 1), rng.normal(0, 5, n - 1)
+    x, shape = x0, (th, thd, thdd)
+    for _ in range(n_sub):
+        x = rk4_step(model, x, dt, shape=shape)
+        shape = (x[s["theta"]], x[s["theta_dot"]], thdd)
+    got, done = rk4_period(model, x0, dt, n_sub, shape=(th, thd, thdd))
+    assert done == n_sub and np.array_equal(got, x)
+
+
+def test_compiled_rk4_period_stops_at_a_non_finite_state():
+    model = ChainModel(3)
+    x0 = model.fixed_point().state
+    got, done = rk4_period(model, x0, 1e-3, 5, tau=np.array([np.inf, 0.0]))
+    assert done == 0 and np.array_equal(got, x0)
 
 
 def test_tableau_is_scipys_rk45():

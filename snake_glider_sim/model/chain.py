@@ -50,6 +50,7 @@ import numpy as np
 
 from .errors import ModelInputError
 from .parameters import Parameters
+from .plant import check_links, describe, joint_matrix, reduced_indices, strip_offsets
 
 _Z = np.array([0.0, 0.0, 1.0])
 #: Implementations of the right-hand side: "fast" (compiled, :mod:`.fast`) and "reference"
@@ -209,46 +210,26 @@ class ChainModel:
         if backend not in BACKENDS:
             raise ModelInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
         self.backend = backend
-        if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)):
-            raise ModelInputError(f"n_links must be an integer >= 2, got {n_links!r}")
-        if n_links < 2:
-            raise ModelInputError(f"n_links must be >= 2 (a chain needs a joint), got {n_links}")
+        # The constants come from the plant description that the compiled kernels use too.
+        n = check_links(n_links)
         if params is None:
             params = Parameters()
-        if not isinstance(params, Parameters):
-            raise ModelInputError(f"params must be a Parameters object, got {type(params).__name__}")
-        self.n = n = int(n_links)
+        self._plant = plant = describe(n, params, aerodynamics)
+        self.n = n
         self.n_joints = n - 1
         self.params = params
-        self.aerodynamics = bool(aerodynamics)
-        p = params
-        self.link_mass = p.total_mass / n
-        self.link_length = l = p.total_length / n
-        m = self.link_mass
+        self.aerodynamics = plant.aerodynamics
+        self.link_mass = plant.link_mass
+        self.link_length = plant.link_length
         # Uniform solid box l x chord x depth; principal axes (e, c, b) of the link.
-        self.link_inertia = np.array([
-            m * (p.chord ** 2 + p.depth ** 2) / 12.0,   # about the span axis e
-            m * (l ** 2 + p.depth ** 2) / 12.0,         # about the chord axis c
-            m * (l ** 2 + p.chord ** 2) / 12.0,         # about the plane normal z
-        ])
-        ns = p.n_strips
-        self.strip_width = l / ns
-        # Strip midpoints measured from the link centre along e_j (towards the head end).
-        self.strip_offsets = l / 2.0 - (np.arange(ns) + 0.5) * self.strip_width
+        self.link_inertia = plant.inertia
+        self.strip_width, self.strip_offsets = strip_offsets(self.link_length,
+                                                             self.params.n_strips)
         # W[j, k]: d(centre of link j)/d(theta_{k+2}) = W[j, k] c_{k+1} (0-based link indices).
-        W = np.zeros((n, n - 1))
-        for j in range(n):
-            for k in range(n - 1):
-                link_k = k + 1
-                if link_k < j:
-                    W[j, k] = -l
-                elif link_k == j:
-                    W[j, k] = -l / 2.0
-        self._W = W
+        self._W = plant.W
         # Joint angles q = L theta (theta_1 = 0): q_1 = theta_2, q_k = theta_{k+1} - theta_k.
-        L = np.eye(n - 1) - np.eye(n - 1, k=-1)
-        self.joint_matrix = L
-        self.torque_map = L.T  # generalised forces of theta = L^T tau
+        self.joint_matrix = joint_matrix(n)
+        self.torque_map = plant.torque_map  # generalised forces of theta = L^T tau
         self.n_speeds = n + 5
         self.state_size = 12 + 2 * (n - 1)
         self.joint_names = tuple(f"joint_{k}" for k in range(1, n))
@@ -259,7 +240,7 @@ class ChainModel:
             "theta_dot": slice(12 + nj, 12 + 2 * nj),
         }
         # Reduced state of the linearisation (eq. 5): position and chi dropped.
-        self.reduced_indices = np.r_[3, 4, 6:self.state_size]
+        self.reduced_indices = reduced_indices(n)
 
     # ------------------------------------------------------------------ state helpers
     def make_state(self, position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
@@ -436,16 +417,6 @@ class ChainModel:
         x = self.check_state(x)
         tau = self.check_torque(tau)
         return self._derivatives(x, tau)
-
-    @property
-    def _plant(self):
-        """The constants packed for the compiled kernels (built on first use)."""
-        plant = self.__dict__.get("_plant_cache")
-        if plant is None:
-            from .fast import plant_constants
-
-            plant = self.__dict__["_plant_cache"] = plant_constants(self)
-        return plant
 
     def _terms_at(self, x):
         """M and f of equation (2) at state x (NumPy reference)."""

@@ -19,6 +19,13 @@ and a give the passive chain), and the travelling-wave gait of equation (7) in
 prescribed-shape mode. Anything else goes through :func:`~snake_glider_sim.model.simulate`
 with a Python controller (still using the compiled right-hand side).
 
+The constants come from :mod:`.plant` (the one description both statements of the equations
+use); this module imports nothing else of the model, so the reference never needs the compiled
+path to build itself.
+
+Also here: the fixed-step classical RK4 of the ROS simulator, one whole publish period (any
+number of substeps) per call (:func:`rk4_period_torque`, :func:`rk4_period_prescribed`).
+
 Compiled code is cached on disk (``cache=True``, next to this file); ``python -m
 snake_glider_sim.model.fast`` compiles everything once (``make setup`` runs it).
 """
@@ -31,38 +38,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from .errors import ModelInputError
-
-# The plant's constants in the form the kernels take (built by :func:`plant_constants`).
-Plant = namedtuple("Plant", [
-    "n", "link_mass", "link_length", "inertia", "gravity", "W", "torque_map",
-    "aerodynamics", "strip_offsets", "strip_k", "grid", "cl", "cl_slope", "cd", "cd_slope",
-])
-
-
-def plant_constants(model):
-    """The constants of ``model`` (a :class:`ChainModel`) packed for the compiled kernels."""
-    p = model.params
-    table = p.coefficient_table
-    grid, cl, cd = table._grid_rad, table._cl_grid, table._cd_grid
-    dg = np.diff(grid)
-    return Plant(
-        n=int(model.n), link_mass=float(model.link_mass),
-        link_length=float(model.link_length),
-        inertia=np.ascontiguousarray(model.link_inertia, dtype=np.float64),
-        gravity=float(p.gravity), W=np.ascontiguousarray(model._W, dtype=np.float64),
-        torque_map=np.ascontiguousarray(model.torque_map, dtype=np.float64),
-        aerodynamics=bool(model.aerodynamics),
-        strip_offsets=np.ascontiguousarray(model.strip_offsets, dtype=np.float64),
-        # 0.5 rho chord ds: dynamic pressure times strip area per |U_perp|^2 (section 2.1).
-        strip_k=float(0.5 * p.air_density * p.chord * model.strip_width),
-        grid=np.ascontiguousarray(grid, dtype=np.float64),
-        cl=np.ascontiguousarray(cl, dtype=np.float64),
-        cl_slope=np.ascontiguousarray(np.diff(cl) / dg, dtype=np.float64),
-        cd=np.ascontiguousarray(cd, dtype=np.float64),
-        cd_slope=np.ascontiguousarray(np.diff(cd) / dg, dtype=np.float64),
-    )
-
+from .plant import Plant, describe, reduced_indices  # noqa: F401  (Plant: the kernels' input)
 
 # ---------------------------------------------------------------------------- kernels
 @njit(cache=True)
@@ -516,36 +492,21 @@ def _event_root(y_old, K, h, t_old, index, limit, ybuf):
 
 
 @njit(cache=True)
-def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence,
-                   t_samples, samples, x_final, peaks):
-    """One trajectory: scipy-RK45-equivalent steps; returns (t_end, diverged, t_div, nfev,
-    n_samples_written, ok). ``peaks`` gets max |phi| and max |psi| over the accepted steps."""
-    S = x0.size
+def _dopri_workspace(p):
+    """Buffers of one trajectory: (rhs workspace, tau, th, thd, ybuf, K, y_new, ystage, f0,
+    scale, err) for a state of 12 + 2 (n - 1) numbers."""
+    S = 12 + 2 * (p.n - 1)
     nj = p.n - 1
-    ws = _workspace(p.n)
-    tau = np.zeros(nj)
-    th = np.zeros(nj)
-    thd = np.zeros(nj)
-    ybuf = np.zeros(S)
-    K = np.zeros((7, S))
-    y = x0.copy()
-    if ctl.mode == 1:
-        _wave(ctl, b, 0.0, nj, th, thd, tau)
-        for k in range(nj):
-            y[12 + k] = th[k]
-            y[12 + nj + k] = thd[k]
-    y_new = np.zeros(S)
-    ystage = np.zeros(S)
-    f0 = np.zeros(S)
-    scale = np.zeros(S)
-    err = np.zeros(S)
-    nfev = 0
-    t = 0.0
-    _f(p, ctl, b, t, y, f0, ws, tau, ybuf, th, thd)
-    nfev += 1
+    return (_workspace(p.n), np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(S),
+            np.zeros((7, S)), np.zeros(S), np.zeros(S), np.zeros(S), np.zeros(S), np.zeros(S))
 
-    # Initial step (Hairer, Norsett & Wanner, II.4, as scipy's select_initial_step).
-    interval = t_final
+
+@njit(cache=True)
+def _initial_step(p, ctl, b, t, y, f0, interval, rtol, atol, dw):
+    """First step size (Hairer, Norsett & Wanner, II.4, as scipy's select_initial_step);
+    ``f0`` holds f(t, y). Costs one evaluation of f."""
+    ws, tau, th, thd, ybuf, K, _, ystage, _, scale, err = dw
+    S = y.size
     for i in range(S):
         scale[i] = atol + abs(y[i]) * rtol
         err[i] = y[i] / scale[i]
@@ -558,7 +519,6 @@ def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence
     for i in range(S):
         ystage[i] = y[i] + h0 * f0[i]
     _f(p, ctl, b, t + h0, ystage, K[1], ws, tau, ybuf, th, thd)
-    nfev += 1
     for i in range(S):
         err[i] = (K[1, i] - f0[i]) / scale[i]
     d2 = _rms(err) / h0
@@ -566,17 +526,132 @@ def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence
         h1 = max(1e-6, h0 * 1e-3)
     else:
         h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
-    h_abs = min(100 * h0, h1, interval)
+    return min(100 * h0, h1, interval)
 
-    n_written = 0
-    n_samp = t_samples.size
-    diverged = False
-    t_div = -1.0
+
+@njit(cache=True)
+def _rk_stages(p, ctl, b, t, h, y, dw):
+    """One Dormand-Prince step of length h from (t, y) (scipy's rk_step): the stages K[0..6]
+    (K[0] = f0 on entry) and y_new; six evaluations of f."""
+    ws, tau, th, thd, ybuf, K, y_new, ystage, f0, _, _ = dw
+    S = y.size
+    for i in range(S):
+        K[0, i] = f0[i]
+    for s in range(1, 6):
+        for i in range(S):
+            acc = 0.0
+            for q in range(s):
+                acc += K[q, i] * _A[s, q]
+            ystage[i] = y[i] + acc * h
+        _f(p, ctl, b, t + _C[s] * h, ystage, K[s], ws, tau, ybuf, th, thd)
+    for i in range(S):
+        acc = 0.0
+        for q in range(6):
+            acc += K[q, i] * _B[q]
+        y_new[i] = y[i] + h * acc
+    _f(p, ctl, b, t + h, y_new, K[6], ws, tau, ybuf, th, thd)
+
+
+@njit(cache=True)
+def _error_norm(y, h, rtol, atol, dw):
+    """RMS of the embedded 4th-order error estimate, scaled by atol + rtol max(|y|, |y_new|)."""
+    K, y_new, err = dw[5], dw[6], dw[10]
+    for i in range(y.size):
+        sc = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+        acc = 0.0
+        for q in range(7):
+            acc += K[q, i] * _E[q]
+        err[i] = acc * h / sc
+    return _rms(err)
+
+
+@njit(cache=True)
+def _accepted_step(p, ctl, b, t, y, t_final, h_abs, rtol, atol, dw):
+    """Try steps from (t, y) until one is accepted (scipy's step-size control).
+
+    Returns (ok, t_new, h, next h_abs, evaluations of f); ok is False when the step size fell
+    below 10 ulp of t (scipy's "step size too small")."""
+    min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+    if h_abs < min_step:
+        h_abs = min_step
+    rejected = False
+    nfev = 0
+    while True:
+        if h_abs < min_step:
+            return False, t, 0.0, h_abs, nfev
+        t_new = t + h_abs
+        if t_new - t_final > 0:
+            t_new = t_final
+        h = t_new - t
+        h_abs = abs(h)
+        _rk_stages(p, ctl, b, t, h, y, dw)
+        nfev += 6
+        error_norm = _error_norm(y, h, rtol, atol, dw)
+        if error_norm < 1.0:
+            if error_norm == 0.0:
+                factor = _MAX_FACTOR
+            else:
+                factor = min(_MAX_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
+            if rejected:
+                factor = min(1.0, factor)
+            return True, t_new, h, h_abs * factor, nfev
+        h_abs *= max(_MIN_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
+        rejected = True
+
+
+@njit(cache=True)
+def _divergence_root(y, y_new, h, t, g_old_phi, g_old_psi, limit, dw):
+    """Where in the step |phi| or |psi| first reaches ``limit`` (fraction 0..1 of h), or 2.0
+    if neither crosses (direction -1, from >= 0 to <= 0, as solve_ivp detects events)."""
+    K, ybuf = dw[5], dw[4]
+    root = 2.0
+    if g_old_phi >= 0.0 and limit - abs(y_new[3]) <= 0.0:
+        root = min(root, _event_root(y, K, h, t, 3, limit, ybuf))
+    if g_old_psi >= 0.0 and limit - abs(y_new[4]) <= 0.0:
+        root = min(root, _event_root(y, K, h, t, 4, limit, ybuf))
+    return root
+
+
+@njit(cache=True)
+def _write_samples(y, h, t, t_end, t_samples, samples, n_written, dw):
+    """Dense-output samples at the sample times in (t, t_end]; returns the new count."""
+    K, ybuf = dw[5], dw[4]
+    while n_written < t_samples.size and t_samples[n_written] <= t_end:
+        _dense(y, K, h, (t_samples[n_written] - t) / h, ybuf)
+        for i in range(y.size):
+            samples[n_written, i] = ybuf[i]
+        n_written += 1
+    return n_written
+
+
+@njit(cache=True)
+def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence,
+                   t_samples, samples, x_final, peaks):
+    """One trajectory: scipy-RK45-equivalent steps; returns (t_end, diverged, t_div, nfev,
+    n_samples_written, ok). ``peaks`` gets max |phi| and max |psi| over the accepted steps."""
+    S = x0.size
+    nj = p.n - 1
+    dw = _dopri_workspace(p)
+    ws, tau, th, thd, ybuf, K, y_new, _, f0, _, _ = dw
+    y = x0.copy()
+    if ctl.mode == 1:  # prescribed shape: the gait's shape at t = 0 (eq. 7)
+        _wave(ctl, b, 0.0, nj, th, thd, tau)
+        for k in range(nj):
+            y[12 + k] = th[k]
+            y[12 + nj + k] = thd[k]
+    t = 0.0
+    _f(p, ctl, b, t, y, f0, ws, tau, ybuf, th, thd)
+    h_abs = _initial_step(p, ctl, b, t, y, f0, t_final, rtol, atol, dw)
+    nfev = 2
+
     # Sample at t = 0 (as solve_ivp's t_eval does).
-    while n_written < n_samp and t_samples[n_written] <= t:
+    n_written = 0
+    while n_written < t_samples.size and t_samples[n_written] <= t:
         for i in range(S):
             samples[n_written, i] = y[i]
         n_written += 1
+    diverged = False
+    t_div = -1.0
     g_old_phi = limit - abs(y[3])
     g_old_psi = limit - abs(y[4])
     peaks[0] = abs(y[3])
@@ -586,76 +661,16 @@ def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence
         diverged = True
         t_div = 0.0
         if stop_on_divergence:
-            for i in range(S):
-                x_final[i] = y[i]
+            x_final[:] = y
             return 0.0, True, 0.0, nfev, n_written, True
     while t < t_final:
-        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
-        if h_abs < min_step:
-            h_abs = min_step
-        accepted = False
-        rejected = False
-        h = 0.0
-        t_new = t
-        while not accepted:
-            if h_abs < min_step:
-                for i in range(S):
-                    x_final[i] = y[i]
-                return t, diverged, t_div, nfev, n_written, False
-            t_new = t + h_abs
-            if t_new - t_final > 0:
-                t_new = t_final
-            h = t_new - t
-            h_abs = abs(h)
-            # Stages (scipy's rk_step).
-            for i in range(S):
-                K[0, i] = f0[i]
-            for s in range(1, 6):
-                for i in range(S):
-                    acc = 0.0
-                    for q in range(s):
-                        acc += K[q, i] * _A[s, q]
-                    ystage[i] = y[i] + acc * h
-                _f(p, ctl, b, t + _C[s] * h, ystage, K[s], ws, tau, ybuf, th, thd)
-                nfev += 1
-            for i in range(S):
-                acc = 0.0
-                for q in range(6):
-                    acc += K[q, i] * _B[q]
-                y_new[i] = y[i] + h * acc
-            _f(p, ctl, b, t + h, y_new, K[6], ws, tau, ybuf, th, thd)
-            nfev += 1
-            for i in range(S):
-                sc = atol + max(abs(y[i]), abs(y_new[i])) * rtol
-                acc = 0.0
-                for q in range(7):
-                    acc += K[q, i] * _E[q]
-                err[i] = acc * h / sc
-            error_norm = _rms(err)
-            if error_norm < 1.0:
-                if error_norm == 0.0:
-                    factor = _MAX_FACTOR
-                else:
-                    factor = min(_MAX_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
-                if rejected:
-                    factor = min(1.0, factor)
-                h_abs *= factor
-                accepted = True
-            else:
-                h_abs *= max(_MIN_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
-                rejected = True
-        if not np.all(np.isfinite(y_new)):
-            for i in range(S):
-                x_final[i] = y[i]
+        ok, t_new, h, h_abs, used = _accepted_step(p, ctl, b, t, y, t_final, h_abs, rtol,
+                                                   atol, dw)
+        nfev += used
+        if not ok or not np.all(np.isfinite(y_new)):
+            x_final[:] = y
             return t, diverged, t_div, nfev, n_written, False
-        # Divergence events (direction -1: from >= 0 to <= 0, as solve_ivp detects them).
-        g_phi = limit - abs(y_new[3])
-        g_psi = limit - abs(y_new[4])
-        root = 2.0
-        if g_old_phi >= 0.0 and g_phi <= 0.0:
-            root = min(root, _event_root(y, K, h, t, 3, limit, ybuf))
-        if g_old_psi >= 0.0 and g_psi <= 0.0:
-            root = min(root, _event_root(y, K, h, t, 4, limit, ybuf))
+        root = _divergence_root(y, y_new, h, t, g_old_phi, g_old_psi, limit, dw)
         t_end = t_new
         if root <= 1.0:
             if not diverged:
@@ -663,11 +678,7 @@ def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence
                 t_div = t + root * h
             if stop_on_divergence:
                 t_end = t + root * h
-        while n_written < n_samp and t_samples[n_written] <= t_end:
-            _dense(y, K, h, (t_samples[n_written] - t) / h, ybuf)
-            for i in range(S):
-                samples[n_written, i] = ybuf[i]
-            n_written += 1
+        n_written = _write_samples(y, h, t, t_end, t_samples, samples, n_written, dw)
         if diverged and stop_on_divergence:
             _dense(y, K, h, root, x_final)
             peaks[0] = max(peaks[0], abs(x_final[3]))
@@ -675,13 +686,14 @@ def _integrate_one(p, ctl, b, x0, t_final, rtol, atol, limit, stop_on_divergence
             return t_end, True, t_div, nfev, n_written, True
         peaks[0] = max(peaks[0], abs(y_new[3]))
         peaks[1] = max(peaks[1], abs(y_new[4]))
+        # Advance: the last stage is f at the new point (first-same-as-last).
         for i in range(S):
             y[i] = y_new[i]
             f0[i] = K[6, i]
         t = t_new
-        g_old_phi, g_old_psi = g_phi, g_psi
-    for i in range(S):
-        x_final[i] = y[i]
+        g_old_phi = limit - abs(y[3])
+        g_old_psi = limit - abs(y[4])
+    x_final[:] = y
     return t, diverged, t_div, nfev, n_written, True
 
 
@@ -700,33 +712,116 @@ def _integrate_batch(p, ctl, X0, t_final, rtol, atol, limit, stop_on_divergence,
         ok[b] = good
 
 
+# ---------------------------------------------------------------------------- fixed-step RK4
+# The ROS simulator's integrator: classical RK4 with the input held over each step (zero-order
+# hold), ``n_sub`` steps of ``dt`` s per call, so a whole publish period costs one call from
+# Python. Same arithmetic, operation for operation, as simulate.rk4_step (tested equal).
+@njit(cache=True)
+def _rk4_combine(x, k1, k2, k3, k4, dt, out):
+    """out = x + (dt / 6) (k1 + 2 k2 + 2 k3 + k4)."""
+    c = dt / 6.0
+    for i in range(x.size):
+        out[i] = x[i] + c * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i])
+
+
+@njit(cache=True)
+def _axpy(x, a, k, out):
+    """out = x + a k."""
+    for i in range(x.size):
+        out[i] = x[i] + a * k[i]
+
+
+@njit(cache=True)
+def _all_finite(x):
+    for i in range(x.size):
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def rk4_period_torque(p, x, tau, dt, n_sub):
+    """``n_sub`` RK4 steps of ``dt`` s from state ``x`` with joint torques ``tau`` (N m) held
+    (eq. 2 and 3). Returns (new state, substeps done): fewer than n_sub if a step gave a
+    non-finite state (the returned state is then the last finite one)."""
+    ws = _workspace(p.n)
+    S = x.size
+    y = x.copy()
+    k1, k2, k3, k4 = np.empty(S), np.empty(S), np.empty(S), np.empty(S)
+    ys, y_new = np.empty(S), np.empty(S)
+    half = 0.5 * dt
+    for step in range(n_sub):
+        _rhs_torque(p, y, tau, k1, ws)
+        _axpy(y, half, k1, ys)
+        _rhs_torque(p, ys, tau, k2, ws)
+        _axpy(y, half, k2, ys)
+        _rhs_torque(p, ys, tau, k3, ws)
+        _axpy(y, dt, k3, ys)
+        _rhs_torque(p, ys, tau, k4, ws)
+        _rk4_combine(y, k1, k2, k3, k4, dt, y_new)
+        if not _all_finite(y_new):
+            return y, step
+        y[:] = y_new
+    return y, n_sub
+
+
+@njit(cache=True)
+def rk4_period_prescribed(p, x, theta, theta_dot, theta_ddot, dt, n_sub):
+    """``n_sub`` RK4 steps of ``dt`` s with the shape prescribed (eq. 8 to 10): the shape
+    entries of ``x`` start at (theta, theta_dot) and follow the held shape acceleration
+    ``theta_ddot`` (rad/s^2). Returns (new state, substeps done), as rk4_period_torque."""
+    ws = _workspace(p.n)
+    S = x.size
+    nj = p.n - 1
+    y = x.copy()
+    for k in range(nj):
+        y[12 + k] = theta[k]
+        y[12 + nj + k] = theta_dot[k]
+    k1, k2, k3, k4 = np.empty(S), np.empty(S), np.empty(S), np.empty(S)
+    ys, y_new = np.empty(S), np.empty(S)
+    half = 0.5 * dt
+    for step in range(n_sub):
+        _rhs_prescribed(p, y, theta_ddot, k1, ws)
+        _axpy(y, half, k1, ys)
+        _rhs_prescribed(p, ys, theta_ddot, k2, ws)
+        _axpy(y, half, k2, ys)
+        _rhs_prescribed(p, ys, theta_ddot, k3, ws)
+        _axpy(y, dt, k3, ys)
+        _rhs_prescribed(p, ys, theta_ddot, k4, ws)
+        _rk4_combine(y, k1, k2, k3, k4, dt, y_new)
+        if not _all_finite(y_new):
+            return y, step
+        y[:] = y_new
+    return y, n_sub
+
+
 def warm_up():
     """Compile (or load from the on-disk cache) every kernel, for n = 3."""
-    from .chain import ChainModel
-
-    model = ChainModel(3, backend="fast")
-    p = model._plant
-    x = np.zeros(model.state_size)
+    p = describe(3)
+    x = np.zeros(12 + 2 * 2)
     x[6] = 1.0
-    rhs_torque(p, x, np.zeros(2))
-    rhs_prescribed(p, x, np.zeros(2))
+    z = np.zeros(2)
+    rhs_torque(p, x, z)
+    rhs_prescribed(p, x, z)
     rhs_torque_batch(p, x[None, :], np.zeros((1, 2)))
+    rk4_period_torque(p, x, z, 1e-3, 1)
+    rk4_period_prescribed(p, x, z, z.copy(), z.copy(), 1e-3, 1)
     for mode in (0, 1):
-        ctl = passive_control(model, 1, mode=mode)
+        ctl = passive_control(3, 1, mode=mode)
         run_batch(p, ctl, x[None, :], 0.01, 1e-6, 1e-8, np.radians(80.0), True,
                   np.array([0.0]))
 
 
-def passive_control(model, batch_size, mode=0):
+def passive_control(n_links, batch_size, mode=0):
     """A Control with zero gains (mode 0) or a zero-amplitude wave (mode 1)."""
-    nj = model.n_joints
-    nr = model.reduced_indices.size
+    nj = n_links - 1
+    idx = reduced_indices(n_links)
+    nr = idx.size
     return Control(
-        mode=int(mode), K=np.zeros((nj, nr)),
-        reduced_indices=np.ascontiguousarray(model.reduced_indices, dtype=np.int64),
+        mode=int(mode), K=np.zeros((nj, nr)), reduced_indices=idx,
         xr_e=np.zeros(nr), tau_e=np.zeros(nj), amplitude=np.zeros((batch_size, nj)),
         omega=np.zeros(batch_size), wave_A=0.0,
-        wave_phase=2.0 * np.pi * np.arange(1, model.n + 1) / model.n, wave_link1=False)
+        wave_phase=2.0 * np.pi * np.arange(1, n_links + 1) / n_links, wave_link1=False)
 
 
 def run_batch(p, ctl, X0, t_final, rtol, atol, limit, stop_on_divergence, t_samples):

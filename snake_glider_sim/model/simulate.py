@@ -98,7 +98,7 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
             raise ModelInputError(f"{name} must be finite and >= 0, got {arr[~(arr >= 0)][:3]}")
         return np.ascontiguousarray(arr)
 
-    base = passive_control(model, batch_size, mode=0 if gait is None else 1)
+    base = passive_control(model.n, batch_size, mode=0 if gait is None else 1)
     if gait is not None:
         if not isinstance(gait, TravellingWaveGait) or gait.n_links != model.n:
             return None
@@ -417,3 +417,34 @@ def rk4_step(model, x, dt, tau=None, shape=None):
     k3 = f(x + 0.5 * dt * k2)
     k4 = f(x + dt * k3)
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def rk4_period(model, x, dt, n_sub, tau=None, shape=None):
+    """``n_sub`` steps of :func:`rk4_step` (each ``dt`` s, the input held), in one compiled
+    call for the "fast" backend: what a fixed-rate simulator does per publish period.
+
+    Torque mode: ``tau`` (N m). Prescribed-shape mode: ``shape = (theta, theta_dot,
+    theta_ddot)`` at the start of the period, the shape acceleration held. Returns
+    ``(state, steps done)``: fewer than ``n_sub`` when a step gave a non-finite state (the
+    state returned is then the last finite one). No input checks beyond rk4_step's on the
+    reference backend: the caller (the simulator) has checked them.
+    """
+    if model.backend != "fast":
+        for k in range(n_sub):
+            y = rk4_step(model, x, dt, tau=tau, shape=shape)
+            if not np.all(np.isfinite(y)):
+                return x, k
+            x = y
+            if shape is not None:
+                s = model.slices
+                shape = (x[s["theta"]], x[s["theta_dot"]], shape[2])
+        return x, n_sub
+    from .fast import rk4_period_prescribed, rk4_period_torque
+
+    f64 = np.ascontiguousarray
+    if shape is None:
+        return rk4_period_torque(model._plant, f64(x, dtype=np.float64),
+                                 f64(tau, dtype=np.float64), float(dt), int(n_sub))
+    th, thd, thdd = (f64(v, dtype=np.float64) for v in shape)
+    return rk4_period_prescribed(model._plant, f64(x, dtype=np.float64), th, thd, thdd,
+                                 float(dt), int(n_sub))
