@@ -99,5 +99,23 @@ class Monitor:
         self.rclpy.try_shutdown(context=self.context)
 
 
+def executor(mon):
+    """A single-threaded executor over a Monitor's node (remove the node when done)."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=mon.context)
+    ex.add_node(mon.node)
+    return ex
+
+
+def spin_for(mon, seconds):
+    """Spin a Monitor's node for ``seconds`` of wall time."""
+    ex = executor(mon)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        ex.spin_once(timeout_sec=0.02)
+    ex.remove_node(mon.node)
+
+
 def stamp(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9

@@ -12,24 +12,11 @@ import pytest
 
 from ros_helpers import (REPO, Monitor, bag_mcap, new_domain, published_count, ros_env, start,
                          stamp, stop)
+from ros_helpers import executor as _executor, spin_for as _spin_for
 
 pytestmark = pytest.mark.ros
 
 
-def _executor(mon):
-    from rclpy.executors import SingleThreadedExecutor
-
-    ex = SingleThreadedExecutor(context=mon.context)
-    ex.add_node(mon.node)
-    return ex
-
-
-def _spin_for(mon, seconds):
-    ex = _executor(mon)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < seconds:
-        ex.spin_once(timeout_sec=0.02)
-    ex.remove_node(mon.node)
 
 
 def _call(mon, srv_type, name, request, timeout=30):
