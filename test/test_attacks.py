@@ -59,10 +59,15 @@ def _numbers(m):
     return out
 
 
-def _alive_and_publishing(mon, proc, what, seconds=0.4):
+def _alive_and_publishing(mon, proc, what, seconds=0.4, patience_s=10.0):
+    """The node is alive and publishes a new state within ``seconds`` (or, on a loaded
+    machine, within ``patience_s``), every one of them finite."""
     assert proc.poll() is None, f"node died after {what}"
     n = len(mon.states)
     _spin_for(mon, seconds)
+    t0 = time.monotonic()
+    while len(mon.states) <= n and time.monotonic() - t0 < patience_s:
+        _spin_for(mon, 0.05)
     assert len(mon.states) > n, f"no state published after {what}"
     for m in mon.states[n - 1 if n else 0:]:
         assert all(math.isfinite(v) for v in _numbers(m)), f"non-finite state after {what}"

@@ -62,7 +62,7 @@ def _user_env(tmp_path, domain):
     # private domain, localhost only, logs in the project, no analytics. Not
     # FASTDDS_DEFAULT_PROFILES_FILE: the nodes must find the installed copy of the profile.
     env.update({k: ros_env(domain)[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                                "ROS_LOG_DIR", "RERUN_ANALYTICS")})
+                                                "ROS_LOG_DIR", "SNAKE_GLIDER_RERUN_HOME")})
     return env
 
 
