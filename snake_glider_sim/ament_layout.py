@@ -27,6 +27,8 @@ EXECUTABLES = {
         "record": "snake_glider_sim.nodes.record:main",
         "replay": "snake_glider_sim.nodes.replay:main",
         "glide": "snake_glider_sim.nodes.glide:main",
+        "markers": "snake_glider_sim.nodes.markers:main",
+        "rerun_view": "snake_glider_sim.nodes.rerun_view:main",
     },
     "snake_glider_control": {
         "lqr": "snake_glider_control.controllers:lqr_main",

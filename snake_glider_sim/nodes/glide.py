@@ -1,7 +1,7 @@
 """The main job: ``ros2 run snake_glider_sim glide`` (what ``make glide`` runs).
 
-Starts the recorder, the simulator and a controller as separate processes on one ROS domain
-(and, with ``--namespace NS`` or ``--ros-args -r __ns:=NS``, in one namespace), runs the glide
+Starts the recorder, the markers node (unless --no-markers), the simulator and a controller
+as separate processes on one ROS domain (and, with ``--namespace NS`` or ``--ros-args -r __ns:=NS``, in one namespace), runs the glide
 for ``--duration`` seconds of sim time, stops them (SIGINT, sim first, recorder last), converts
 the bag to a Rerun recording and prints a summary.
 
@@ -292,7 +292,8 @@ def _recorded(log_path):
 def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=40.0,
               output=None, rrd=True, domain_id=None, real_time_factor=0.0, lockstep=True,
               controller_params=None, timeout_s=600.0, quiet=False, namespace=None,
-              publish_clock=True, overwrite=False, signals=None):
+              publish_clock=True, overwrite=False, signals=None, markers=True,
+              markers_rate_hz=30.0):
     """Run sim + controller + recorder; return a dict summary.
 
     Raises ValueError (bad arguments, nothing started), RuntimeError (a process failed; all
@@ -314,7 +315,9 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     mode = "position" if controller == "kinematic_gait" else "effort"
     sim_params = {
         "n_links": n_links, "command_mode": mode, "real_time_factor": real_time_factor,
-        "lockstep": str(lockstep).lower(), "end_time_s": duration, "min_subscribers": 3,
+        # recorder, controller, this monitor (and the markers node): none misses a state
+        "lockstep": str(lockstep).lower(), "end_time_s": duration,
+        "min_subscribers": 4 if markers else 3,
         "initial_condition": "passive" if controller == "kinematic_gait" else "perturbed",
         "phi_i_deg": phi_deg, "psi_i_deg": psi_deg,
     }
@@ -343,11 +346,14 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     try:
         try:
             phase("starting the nodes")
-            for name, pkg, exe, params in (
-                    ("record", "snake_glider_sim", "record", rec_params),
-                    (controller, "snake_glider_control", controller,
-                     {"n_links": n_links, **(controller_params or {})}),
-                    ("sim", "snake_glider_sim", "sim", sim_params)):
+            nodes = [("record", "snake_glider_sim", "record", rec_params)]
+            if markers:  # 3D markers of the chain for RViz / Foxglove, recorded too
+                nodes.append(("markers", "snake_glider_sim", "markers",
+                              {"rate_hz": float(markers_rate_hz)}))
+            nodes += [(controller, "snake_glider_control", controller,
+                       {"n_links": n_links, **(controller_params or {})}),
+                      ("sim", "snake_glider_sim", "sim", sim_params)]
+            for name, pkg, exe, params in nodes:
                 children.spawn(name, _ros2_run_cmd(pkg, exe, params, namespace),
                                os.path.join(logdir, f"{name}.log"), env)
                 summary["started"].append(name)
@@ -528,6 +534,11 @@ def _main(argv, signals):
                     help="ROS domain (default: ROS_DOMAIN_ID, else a private one)")
     ap.add_argument("--namespace", default=None,
                     help="namespace of sim, controller and recorder (/clock stays global)")
+    ap.add_argument("--no-markers", action="store_true",
+                    help="do not start the markers node (visualization_msgs/MarkerArray on "
+                         "markers, for RViz and Foxglove)")
+    ap.add_argument("--markers-rate-hz", type=float, default=30.0,
+                    help="display rate of the markers, Hz of sim time (default 30)")
     ap.add_argument("--no-clock", action="store_true",
                     help="the sim does not publish /clock (another sim on the domain does); "
                          "the recorder then stamps with wall time")
@@ -546,7 +557,8 @@ def _main(argv, signals):
                       args.output, not args.no_rrd, args.domain_id, args.real_time_factor,
                       not args.no_lockstep, namespace=ns if ns is not None else ros_ns,
                       publish_clock=not args.no_clock, overwrite=args.overwrite,
-                      signals=signals)
+                      signals=signals, markers=not args.no_markers,
+                      markers_rate_hz=args.markers_rate_hz)
     except ValueError as exc:
         print(f"glide: error: {exc}", file=sys.stderr)
         return 2

@@ -46,6 +46,7 @@ DEFAULT_TOPICS = {
     common.JOINT_STATES_TOPIC: "sensor_msgs/msg/JointState",
     common.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
     common.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
+    "markers": "visualization_msgs/msg/MarkerArray",  # the markers node (3D for RViz, Foxglove)
 }
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"}

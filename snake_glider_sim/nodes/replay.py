@@ -6,9 +6,12 @@ BAG is a rosbag2 bag folder (what ``record`` writes) or a single .mcap file.
     replay FILE.mcap --serve               # serve on 127.0.0.1 (web viewer 9090, gRPC 9876)
 
 Logs, on a sim-time duration timeline ``sim_time``: the chain in 3D (``world/chain`` line
-strip of the joints, ``world/head_trail``), roll/pitch/yaw (``plots/angles/*``), centre-of-mass
+strip of the joints, ``world/head_trail``, the ground ``world/ground``; the links as boxes of
+the real chord, the head and the lift/drag arrows in the frame ``world/glider`` that follows
+the centre of mass), roll/pitch/yaw (``plots/angles/*``), centre-of-mass
 velocity (``plots/com_velocity/*``), joint angles and torques (``plots/joints/*``), and angle
-of attack per link (``plots/angle_of_attack/*``), with a blueprint that lays out the views.
+of attack per link (``plots/angle_of_attack/*``), with a blueprint that lays out the views
+(``blueprint()``: a 3D view following the chain, a world view, the plots).
 Bad files (missing, empty, truncated, not MCAP, no snake_glider state) give a one-line error.
 """
 from __future__ import annotations
@@ -17,6 +20,8 @@ import argparse
 import math
 import os
 import sys
+
+import numpy as np
 
 
 
@@ -29,34 +34,143 @@ def _read_states(path, topic=None):
     return states, ("; ".join(warnings) or None)
 
 
-def send_blueprint(rec):
-    """The layout: the chain in 3D on the left, time series on the right."""
+#: Entity of the frame that follows the chain: translated to its centre of mass at every
+#: state, so that a view with this origin keeps the chain in the middle of the picture.
+FOLLOW_FRAME = "world/glider"
+#: Eye of the follow view, in the follow frame (m): 0.75 m from the centre of mass, from
+#: above (Z up), which shows the dorsal side of a level chain.
+FOLLOW_EYE_M = (-0.42, -0.48, 0.38)
+#: Head positions kept in the trail.
+TRAIL_POINTS = 2000
+#: Metres of velocity arrow per m/s in the follow view.
+VELOCITY_SCALE_S = 0.02
+
+
+class Trail(list):
+    """The head trail of a live log (a list of head positions) that also draws the ground
+    under everything seen so far: ``log_state`` re-logs it when its level (whole metres
+    under the lowest point) or its extent (5 m steps) changes."""
+
+    def __init__(self):
+        super().__init__()
+        self.min_z = self.lo = self.hi = None
+        self.logged = None  # (level, lo, hi) of the ground last logged
+
+    def ground(self, pts):
+        """The ground (level, lo_xy, hi_xy) under everything seen, ``pts`` included."""
+        from . import viz
+
+        z, lo, hi = float(pts[:, 2].min()), pts[:, :2].min(0), pts[:, :2].max(0)
+        if self.min_z is not None:
+            z, lo, hi = min(z, self.min_z), np.minimum(lo, self.lo), np.maximum(hi, self.hi)
+        self.min_z, self.lo, self.hi = z, lo, hi
+        return (viz.ground_level(z), tuple(np.floor(lo / 5.0) * 5.0),
+                tuple(np.ceil(hi / 5.0) * 5.0))
+
+
+def follow_view(name="chain (follows the centre of mass)"):
+    """The 3D view that follows the chain: its origin is FOLLOW_FRAME."""
     import rerun.blueprint as rrb
 
-    rec.send_blueprint(rrb.Blueprint(
+    return rrb.Spatial3DView(
+        origin=FOLLOW_FRAME, name=name,
+        eye_controls=rrb.EyeControls3D(position=FOLLOW_EYE_M, look_target=(0.0, 0.0, 0.0),
+                                       eye_up=(0.0, 0.0, 1.0)),
+        line_grid=rrb.LineGrid3D(visible=True, spacing=0.1))
+
+
+def world_view(name="world: trajectory and ground"):
+    import rerun.blueprint as rrb
+
+    return rrb.Spatial3DView(origin="world", name=name, line_grid=rrb.LineGrid3D(visible=False))
+
+
+def plot_views():
+    import rerun.blueprint as rrb
+
+    return [
+        rrb.TimeSeriesView(origin="plots/angles", name="roll / pitch / yaw (deg)"),
+        rrb.TimeSeriesView(origin="plots/com_velocity", name="CoM velocity (m/s)"),
+        rrb.TimeSeriesView(origin="plots/joints", name="joints (deg, mN m)"),
+        rrb.TimeSeriesView(origin="plots/angle_of_attack", name="angle of attack (deg)"),
+    ]
+
+
+def blueprint(*parts, collapse_panels=False):
+    """The default layout: the follow view and the world view on the left, the plots on
+    the right; ``parts`` (panel settings, e.g. rrb.TimePanel(...)) are added."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="chain"),
-            rrb.Vertical(
-                rrb.TimeSeriesView(origin="plots/angles", name="roll / pitch / yaw (deg)"),
-                rrb.TimeSeriesView(origin="plots/com_velocity", name="CoM velocity (m/s)"),
-                rrb.TimeSeriesView(origin="plots/joints", name="joints (deg, mN m)"),
-                rrb.TimeSeriesView(origin="plots/angle_of_attack", name="angle of attack (deg)"),
-            ),
-            column_shares=[2, 3],
-        )))
+            rrb.Vertical(follow_view(), world_view(), row_shares=[3, 2]),
+            rrb.Vertical(*plot_views()),
+            column_shares=[3, 2]),
+        *parts, collapse_panels=collapse_panels)
 
 
-def log_state(rec, msg, trail):
-    """Log one ChainState at its sim time; ``trail`` is a list of past head positions."""
+def send_blueprint(rec, bp=None):
+    """Send the layout (default: ``blueprint()``) and the static data of a recording (Z up)."""
     import rerun as rr
 
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.send_blueprint(bp if bp is not None else blueprint())
+
+
+def log_ground(rec, lo_xy, hi_xy, level_m, static=False):
+    """The ground plane under the trajectory: a 1 m grid at ``level_m``."""
+    import rerun as rr
+
+    from . import viz
+
+    segs = viz.ground_grid(lo_xy, hi_xy, level_m)
+    rec.log("world/ground", rr.LineStrips3D(segs, radii=0.01, colors=viz.GROUND_RGB),
+            static=static)
+
+
+def log_state(rec, msg, trail, forces=True):
+    """Log one ChainState at its sim time; ``trail`` is a list of past head positions (a
+    ``Trail`` also draws the ground so far; a replay draws it once, see ``log_states``).
+
+    Entities: ``world/chain`` (the joints as a line strip, inertial), ``world/joints``,
+    ``world/head_trail``; the follow frame ``world/glider`` (a Transform3D to the centre of
+    mass) with, relative to it, ``body`` (one box per link: real chord and depth, dorsal
+    face orange, ventral face cream), ``head`` (red sphere), ``spine``, ``aero_force`` (per
+    link at its centre, viz.FORCE_SCALE_M_PER_N) and ``velocity`` (of the centre of mass);
+    the plots under ``plots/``."""
+    import rerun as rr
+
+    from . import viz
+
     rec.set_time("sim_time", duration=msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
-    pts = [[p.x, p.y, p.z] for p in msg.link_points]
-    rec.log("world/chain", rr.LineStrips3D([pts], radii=0.004))
-    rec.log("world/joints", rr.Points3D(pts, radii=0.006))
-    trail.append(pts[0])
-    del trail[:-2000]
-    rec.log("world/head_trail", rr.LineStrips3D([trail], radii=0.001))
+    g = viz.state_geometry(msg)
+    pts, com = g["points"], g["com"]
+    rec.log("world/chain", rr.LineStrips3D([pts], radii=0.006, colors=viz.SPINE_RGB))
+    rec.log("world/joints", rr.Points3D(pts, radii=0.008, colors=viz.SPINE_RGB))
+    trail.append(pts[0].tolist())
+    del trail[:-TRAIL_POINTS]
+    rec.log("world/head_trail", rr.LineStrips3D([trail], radii=0.03, colors=viz.TRAIL_RGB))
+    if isinstance(trail, Trail):
+        ground = trail.ground(pts)
+        if ground != trail.logged:
+            trail.logged = ground
+            log_ground(rec, ground[1], ground[2], ground[0])
+    rec.log(FOLLOW_FRAME, rr.Transform3D(translation=com))
+    verts, normals, tris, kinds = viz.link_mesh(pts, g["normal"])
+    rec.log(f"{FOLLOW_FRAME}/body", rr.Mesh3D(
+        vertex_positions=verts - com, vertex_normals=normals, triangle_indices=tris,
+        vertex_colors=viz.face_colors(kinds)))
+    rec.log(f"{FOLLOW_FRAME}/head", rr.Points3D([pts[0] - com], radii=viz.HEAD_RADIUS_M,
+                                                colors=viz.HEAD_RGB))
+    rec.log(f"{FOLLOW_FRAME}/spine", rr.LineStrips3D([pts - com], radii=0.002,
+                                                     colors=viz.SPINE_RGB))
+    if forces:
+        origins, vectors = viz.force_arrows(pts, g["forces"])
+        rec.log(f"{FOLLOW_FRAME}/aero_force", rr.Arrows3D(
+            origins=origins - com, vectors=vectors, radii=0.003, colors=viz.FORCE_RGB))
+    rec.log(f"{FOLLOW_FRAME}/velocity", rr.Arrows3D(
+        origins=[[0.0, 0.0, 0.0]], vectors=[VELOCITY_SCALE_S * g["com_velocity"]],
+        radii=0.002, colors=viz.TRAIL_RGB))
     for name, value in zip(("roll", "pitch", "yaw"), msg.roll_pitch_yaw):
         rec.log(f"plots/angles/{name}", rr.Scalars(math.degrees(value)))
     v = msg.com_velocity
@@ -69,8 +183,15 @@ def log_state(rec, msg, trail):
         rec.log(f"plots/angle_of_attack/link_{k + 1}", rr.Scalars(math.degrees(aoa)))
 
 
-def log_states(rec, states):
-    send_blueprint(rec)
+def log_states(rec, states, bp=None):
+    """Blueprint, the ground under the whole recording (static), then every state."""
+    from . import viz
+
+    send_blueprint(rec, bp)
+    if states:
+        allp = np.concatenate([viz.chain_points(m) for m in states])
+        log_ground(rec, allp[:, :2].min(0), allp[:, :2].max(0),
+                   viz.ground_level(float(allp[:, 2].min())), static=True)
     trail = []
     for msg in states:
         log_state(rec, msg, trail)

@@ -1,0 +1,183 @@
+"""The chain as 3D markers for RViz and Foxglove: ``ros2 run snake_glider_sim markers``.
+
+Like robot_state_publisher it sits next to the simulator, which it does not touch: it
+subscribes to ``state`` (snake_glider_msgs/ChainState) and publishes ``markers``
+(visualization_msgs/MarkerArray, relative names: a namespace moves both) at a display rate of
+sim time, every state whose stamp enters a new 1/rate_hz interval. Every marker is in the
+state's frame (``world``, Z up) and carries the state's stamp.
+
+Markers (namespace, id): ``links`` k (CUBE per link: the real chord and depth, ventral cream),
+``dorsal`` 0 (TRIANGLE_LIST: the dorsal face of every link, orange, 0.5 mm above the box),
+``head`` 0 (SPHERE, red), ``spine`` 0 (LINE_STRIP of the n + 1 link points), ``trail`` 0
+(LINE_STRIP of the head's last ``trail_length`` displayed positions), ``aero_force`` k (ARROW
+per link from its centre, ``force_scale_m_per_n``). When time goes back (a reset) or n_links
+changes, one DELETEALL marker comes first and the trail restarts.
+
+Parameters: ``rate_hz`` (30, sim-time display rate, 0.1..1000), ``trail_length`` (300 head
+positions, 0: no trail), ``forces`` (true), ``force_scale_m_per_n`` (1.0).
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+from . import common, viz
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+STATE_TOPIC = common.STATE_TOPIC
+MARKERS_TOPIC = "markers"
+#: Offset of the dorsal face above the box, m (so that it is drawn over the box's top).
+DORSAL_LIFT_M = 0.0005
+#: The state subscription: the newest states only; a display never holds the simulator up.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.BEST_EFFORT)
+PARAMETERS = {  # name: (default, lo, hi, description)
+    "rate_hz": (30.0, 0.1, 1000.0, "display rate in sim time, Hz"),
+    "trail_length": (300, 0, 100000, "head positions in the trail (0: no trail)"),
+    "force_scale_m_per_n": (1.0, 0.0, 1000.0, "length of the force arrows, m per N"),
+}
+
+
+def _rgba(rgb, a=1.0):
+    from std_msgs.msg import ColorRGBA
+
+    return ColorRGBA(r=rgb[0] / 255.0, g=rgb[1] / 255.0, b=rgb[2] / 255.0, a=a)
+
+
+def _point(p):
+    from geometry_msgs.msg import Point
+
+    return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCALE_M_PER_N,
+                  delete_first=False):
+    """The MarkerArray of one ChainState (see the module docstring); ``trail`` is a
+    sequence of past head positions."""
+    from geometry_msgs.msg import Quaternion
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    g = viz.state_geometry(msg)
+    frame = msg.header.frame_id or "world"
+    out = MarkerArray()
+
+    def marker(ns, mid, kind, rgb, scale=(1.0, 1.0, 1.0)):
+        m = Marker()
+        m.header.frame_id = frame
+        m.header.stamp = msg.header.stamp
+        m.ns, m.id, m.type, m.action = ns, mid, kind, Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = (float(s) for s in scale)
+        m.color = _rgba(rgb)
+        out.markers.append(m)
+        return m
+
+    if delete_first:
+        d = Marker()
+        d.header.frame_id = frame
+        d.header.stamp = msg.header.stamp
+        d.action = Marker.DELETEALL
+        out.markers.append(d)
+    for k in range(len(g["lengths"])):
+        m = marker("links", k, Marker.CUBE, viz.VENTRAL_RGB,
+                   (g["lengths"][k], viz.CHORD_M, viz.DEPTH_M))
+        m.pose.position = _point(g["centres"][k])
+        x, y, z, w = viz.rotation_quaternion(g["frames"][k])
+        m.pose.orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+    dorsal = marker("dorsal", 0, Marker.TRIANGLE_LIST, viz.DORSAL_RGB)
+    for c in viz.strip_corners(g["points"], g["normal"], viz.CHORD_M,
+                               0.5 * viz.DEPTH_M + DORSAL_LIFT_M):
+        dorsal.points.extend(_point(c[i]) for i in (0, 1, 2, 0, 2, 3))
+    head = marker("head", 0, Marker.SPHERE, viz.HEAD_RGB, [2 * viz.HEAD_RADIUS_M] * 3)
+    head.pose.position = _point(g["head"])
+    spine = marker("spine", 0, Marker.LINE_STRIP, viz.SPINE_RGB, (0.004, 0.0, 0.0))
+    spine.points = [_point(p) for p in g["points"]]
+    if len(trail) >= 2:
+        t = marker("trail", 0, Marker.LINE_STRIP, viz.TRAIL_RGB, (0.01, 0.0, 0.0))
+        t.points = [_point(p) for p in trail]
+    if forces:
+        origins, vectors = viz.force_arrows(g["points"], g["forces"], force_scale_m_per_n)
+        for k, (o, v) in enumerate(zip(origins, vectors)):
+            a = marker("aero_force", k, Marker.ARROW, viz.FORCE_RGB, (0.004, 0.008, 0.012))
+            a.points = [_point(o), _point(o + v)]
+    return out
+
+
+class MarkersNode(Node):
+    def __init__(self):
+        super().__init__("markers")
+        from snake_glider_msgs.msg import ChainState
+        from visualization_msgs.msg import MarkerArray
+
+        from rcl_interfaces.msg import ParameterDescriptor
+
+        # (dynamic typing: rate_hz:=30 is a number too, and every refusal is ours, one line)
+        dyn = ParameterDescriptor(dynamic_typing=True)
+        values = {}
+        for name, (default, lo, hi, text) in PARAMETERS.items():
+            self.declare_parameter(name, default, dyn)
+            v = self.get_parameter(name).value
+            integer = isinstance(default, int)
+            if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)) \
+                    or not (math.isfinite(v) and lo <= v <= hi):
+                kind = "an integer" if integer else "a number"
+                raise ValueError(f"parameter {name} ({text}) must be {kind} in {lo:g}..{hi:g}, "
+                                 f"got {v!r}")
+            values[name] = v
+        self.declare_parameter("forces", True, dyn)
+        forces = self.get_parameter("forces").value
+        if not isinstance(forces, bool):
+            raise ValueError(f"parameter forces must be true or false, got {forces!r}")
+        self.rate_hz = float(values["rate_hz"])
+        self.trail_length = int(values["trail_length"])
+        self.force_scale = float(values["force_scale_m_per_n"])
+        self.forces = forces
+        self.trail = []
+        self.last = None  # (stamp s, n_links) of the last state seen
+        self.last_slot = None  # floor(t * rate_hz) of the last published state
+        self.published = 0
+        self.pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        self.create_subscription(ChainState, STATE_TOPIC,
+                                 common.guarded(self, self._on_state), STATE_QOS)
+        self.get_logger().info(f"markers of {self.resolve_topic_name(STATE_TOPIC)} on "
+                               f"{self.resolve_topic_name(MARKERS_TOPIC)} at "
+                               f"{self.rate_hz:g} Hz of sim time")
+
+    def _on_state(self, msg):
+        from .bag import valid_chain_state
+
+        if not valid_chain_state(msg):
+            self.get_logger().warning("state with arrays inconsistent with n_links ignored",
+                                      throttle_duration_sec=5.0)
+            return
+        t = common.msg_to_time(msg.header.stamp)
+        restart = self.last is not None and (t < self.last[0] - 1e-9
+                                             or msg.n_links != self.last[1])
+        self.last = (t, msg.n_links)
+        if restart:
+            self.trail.clear()
+            self.last_slot = None
+        slot = math.floor(t * self.rate_hz + 1e-6)
+        if slot == self.last_slot:
+            return
+        self.last_slot = slot
+        if self.trail_length:
+            p = msg.link_points[0]
+            self.trail.append((p.x, p.y, p.z))
+            del self.trail[:-self.trail_length]
+        self.pub.publish(build_markers(msg, self.trail, self.forces, self.force_scale,
+                                       delete_first=restart))
+        self.published += 1
+
+    def close(self):
+        print(f"markers: published {self.published} marker arrays", flush=True)
+
+
+def main(argv=None):
+    return common.run_node(MarkersNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,252 @@
+"""Live Rerun view of the glide: ``ros2 run snake_glider_sim rerun_view [where]``.
+
+Subscribes to ``state`` (snake_glider_msgs/ChainState; relative, so a namespace moves it) and
+logs every state to Rerun as ``replay`` does, with the same blueprint (a 3D view following the
+chain, a world view, the plots), on the sim-time timeline ``sim_time``. Where to:
+
+    rerun_view                      # spawn the native viewer (needs a display; if one already
+                                    # listens on --grpc-port, log to it)
+    rerun_view --serve              # serve the web viewer on 127.0.0.1 (--web-port 9090,
+                                    # --grpc-port 9876); open http://127.0.0.1:9090
+    rerun_view --connect URL        # a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy
+    rerun_view --save FILE.rrd      # a file (headless; one file per recording, see below)
+
+When time goes back (the simulator was reset or restarted) or n_links changes, the view starts
+a new recording (the viewer lists each; with --save the k-th goes to FILE_<k>.rrd), so nothing
+of one glide is drawn over another. Every rerun binary it starts has its analytics off (CI=1)
+and binds 127.0.0.1. ``--no-forces`` leaves out the lift/drag arrows.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("RERUN_ANALYTICS", "0")
+
+from . import common  # noqa: E402
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa
+
+APP_ID = "snake_glider_live"
+BIND = "127.0.0.1"
+GRPC_PORT, WEB_PORT = 9876, 9090
+#: Reliable and deep, as the recorder: a burst of a lockstep run is logged in full.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+#: Seconds a started rerun binary gets to open its gRPC port.
+SERVER_START_TIMEOUT_S = 20.0
+
+
+class ViewError(ValueError):
+    """Bad arguments or no viewer to log to; the message says why (one line)."""
+
+
+def rerun_binary():
+    """The viewer binary itself (the venv's ``rerun`` script is a Python wrapper that would
+    leave the binary behind when signalled alone)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    exe = os.path.join(os.path.dirname(spec.origin), "rerun") if spec else ""
+    return exe if os.access(exe, os.X_OK) else os.path.join(os.path.dirname(sys.executable),
+                                                            "rerun")
+
+
+def _port_open(port):
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex((BIND, port)) == 0
+
+
+def _check_free(opt, port):
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((BIND, port))
+        except OSError as exc:
+            raise ViewError(f"{BIND}:{port} ({opt}) is not free ({exc.strerror}); pick "
+                            f"another with {opt}") from None
+
+
+def parse_args(argv):
+    """(options) from the non-ROS arguments; raises ViewError."""
+    ap = argparse.ArgumentParser(prog="rerun_view", description="Live Rerun view of the glide")
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument("--save", metavar="FILE.rrd", help="write the recording(s) to a file")
+    where.add_argument("--serve", action="store_true",
+                       help=f"serve the web viewer on {BIND} (--web-port, --grpc-port)")
+    where.add_argument("--connect", metavar="URL",
+                       help="log to a running viewer (rerun+http://HOST:PORT/proxy)")
+    ap.add_argument("--grpc-port", type=int, default=GRPC_PORT,
+                    help=f"gRPC port of a served or spawned viewer (default {GRPC_PORT})")
+    ap.add_argument("--web-port", type=int, default=WEB_PORT,
+                    help=f"--serve: web viewer port (default {WEB_PORT})")
+    ap.add_argument("--no-forces", action="store_true", help="no lift/drag arrows")
+
+    def error(message):
+        raise ViewError(message)
+    ap.error = error
+    args = ap.parse_args(argv)
+    for opt, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
+        if not 1 <= port <= 65535:
+            raise ViewError(f"{opt} {port}: a port is 1..65535")
+    if args.serve and args.grpc_port == args.web_port:
+        raise ViewError(f"--grpc-port and --web-port are both {args.grpc_port}")
+    if args.save is not None:
+        if not args.save.endswith(".rrd"):
+            raise ViewError(f"--save {args.save}: give a file name ending in .rrd")
+        if os.path.isdir(args.save):
+            raise ViewError(f"--save {args.save} is a directory")
+        parent = os.path.dirname(os.path.abspath(args.save))
+        if not os.path.isdir(parent):
+            raise ViewError(f"--save {args.save}: no directory {parent}")
+        if not os.access(parent, os.W_OK):
+            raise ViewError(f"--save {args.save}: directory {parent} is not writable")
+    elif args.connect is not None:
+        if not args.connect.startswith(("rerun+http://", "rerun+https://", "rerun://")):
+            raise ViewError(f"--connect {args.connect}: a Rerun gRPC URL looks like "
+                            f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy")
+    elif not args.serve and not (os.environ.get("DISPLAY") or
+                                 os.environ.get("WAYLAND_DISPLAY")):
+        raise ViewError("no display to spawn the viewer on (DISPLAY unset); use --serve, "
+                        "--connect URL or --save FILE.rrd")
+    return args
+
+
+def save_path(path, k):
+    """The file of the k-th recording (1-based) of ``--save path``."""
+    return path if k == 1 else f"{path[:-4]}_{k}.rrd"
+
+
+class RerunViewNode(Node):
+    def __init__(self, args):
+        super().__init__("rerun_view")
+        from snake_glider_msgs.msg import ChainState
+
+        self.args = args
+        self.rec = None
+        self.trail = None
+        self.last = None       # (sim time s, n_links) of the last state logged
+        self.recordings = 0
+        self.logged = 0
+        self.server = None
+        self.url = None
+        if args.serve:
+            _check_free("--grpc-port", args.grpc_port)
+            _check_free("--web-port", args.web_port)
+            self.server = self._start_rerun(
+                ["--serve-web", "--bind", BIND, "--port", str(args.grpc_port),
+                 "--web-viewer-port", str(args.web_port)], own_group=True)
+            self.url = f"rerun+http://{BIND}:{args.grpc_port}/proxy"
+            where = f"web viewer on http://{BIND}:{args.web_port} (gRPC {self.url})"
+        elif args.connect:
+            self.url = args.connect
+            where = self.url
+        elif args.save:
+            where = args.save
+        else:  # spawn the native viewer, or use the one already there
+            self.url = f"rerun+http://{BIND}:{args.grpc_port}/proxy"
+            if _port_open(args.grpc_port):
+                where = f"the viewer already on {self.url}"
+            else:
+                # Its own session: the window is the user's and stays open after the node.
+                self._start_rerun(["--bind", BIND, "--port", str(args.grpc_port)],
+                                  own_group=False)
+                where = f"a native viewer ({self.url})"
+        self.create_subscription(ChainState, common.STATE_TOPIC,
+                                 common.guarded(self, self._on_state), STATE_QOS)
+        self.get_logger().info(f"logging {self.resolve_topic_name(common.STATE_TOPIC)} to "
+                               f"{where}")
+
+    def _start_rerun(self, opts, own_group):
+        env = dict(os.environ, CI="1", RERUN_ANALYTICS="0")
+        kwargs = {"process_group": 0} if own_group else {"start_new_session": True}
+        p = subprocess.Popen([rerun_binary(), *opts], stdin=subprocess.DEVNULL,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                             **kwargs)
+        deadline = time.monotonic() + SERVER_START_TIMEOUT_S
+        while not _port_open(self.args.grpc_port):
+            if p.poll() is not None:
+                raise ViewError(f"the rerun viewer exited with code {p.returncode} at "
+                                f"start-up")
+            if time.monotonic() > deadline:
+                if own_group:
+                    from .glide import stop_group
+
+                    stop_group(p, (3.0, 2.0))
+                raise ViewError(f"the rerun viewer did not open {BIND}:"
+                                f"{self.args.grpc_port} within {SERVER_START_TIMEOUT_S:g} s")
+            time.sleep(0.1)
+        return p
+
+    def _new_recording(self, msg):
+        import rerun as rr
+        import rerun.blueprint as rrb
+
+        from . import replay
+
+        self._end_recording()
+        self.recordings += 1
+        rec = rr.RecordingStream(APP_ID)
+        if self.args.save:
+            rec.save(save_path(self.args.save, self.recordings))
+        else:
+            rec.connect_grpc(self.url)
+        rec.send_recording_name(f"live {self.recordings}: n = {msg.n_links}, "
+                                f"from t = {common.msg_to_time(msg.header.stamp):.2f} s")
+        replay.send_blueprint(rec, replay.blueprint(rrb.TimePanel(play_state="following")))
+        self.rec, self.trail = rec, replay.Trail()
+        self.get_logger().info(f"recording {self.recordings} (n_links {msg.n_links})")
+
+    def _end_recording(self):
+        if self.rec is not None:
+            self.rec.flush()
+            self.rec.disconnect()
+            self.rec = None
+
+    def _on_state(self, msg):
+        from . import replay
+        from .bag import valid_chain_state
+
+        if not valid_chain_state(msg):
+            self.get_logger().warning("state with arrays inconsistent with n_links ignored",
+                                      throttle_duration_sec=5.0)
+            return
+        t = common.msg_to_time(msg.header.stamp)
+        if self.rec is None or t < self.last[0] - 1e-9 or msg.n_links != self.last[1]:
+            self._new_recording(msg)
+        self.last = (t, msg.n_links)
+        replay.log_state(self.rec, msg, self.trail, forces=not self.args.no_forces)
+        self.logged += 1
+
+    def close(self):
+        self._end_recording()
+        if self.server is not None:
+            from .glide import stop_group
+
+            stop_group(self.server, (5.0, 3.0))
+            self.server = None
+        print(f"rerun_view: logged {self.logged} states in {self.recordings} recording(s)",
+              flush=True)
+
+
+def main(argv=None):
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv if argv is None else argv)
+    try:
+        args = parse_args(remove_ros_args(argv)[1:])
+    except ViewError as exc:
+        print(f"rerun_view: error: {exc}", file=sys.stderr)
+        return 2
+    return common.run_node(lambda: RerunViewNode(args), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,203 @@
+"""What the viewers draw of the chain, as plain NumPy geometry from a ChainState message.
+
+No ROS and no Rerun here: ``replay`` / ``rerun_view`` (Rerun) and ``markers``
+(visualization_msgs) turn these arrays into their own primitives, and the tests check them
+against an independent computation.
+
+Geometry (README "Frames and signs"): ``link_points`` are the n + 1 joint positions, head
+first, inertial frame (Z up), m. All links lie in the chain plane, whose normal is the body
+z axis (dorsal side), the third column of the rotation of ``orientation`` (link-1 frame,
+inertial from body). Link k (0-based) runs from ``points[k]`` (head end) to ``points[k + 1]``;
+its airfoil chord lies in the chain plane, across the link: ``chord_axis = unit(z x d)`` with
+``d`` the link direction towards the head (for link 1 this is the body y axis). Each link is
+drawn as a flat box of the real chord (``Parameters.chord``, 22 mm) and depth (10 mm): its
+dorsal face (+z) and its ventral face (-z) get different colours.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: The body's cross-section, m (snake_glider_sim.model.parameters.Parameters: 22 mm, 10 mm).
+CHORD_M = 0.022
+DEPTH_M = 0.010
+#: Force arrows: metres of arrow per newton (a link of the 3-chain carries ~0.13 N).
+FORCE_SCALE_M_PER_N = 1.0
+#: Head marker radius, m.
+HEAD_RADIUS_M = 0.018
+
+#: Colours (RGB 0..255): the dorsal face is the snake's dark orange, the ventral face cream.
+DORSAL_RGB = (214, 96, 18)
+VENTRAL_RGB = (240, 222, 170)
+SIDE_RGB = (120, 55, 15)
+HEAD_RGB = (200, 20, 40)
+FORCE_RGB = (40, 120, 230)
+SPINE_RGB = (70, 35, 10)
+TRAIL_RGB = (150, 150, 160)
+GROUND_RGB = (110, 140, 90)
+
+
+def _vec(v):
+    return np.array([v.x, v.y, v.z], dtype=float)
+
+
+def chain_points(msg):
+    """(n + 1, 3) joint positions of a ChainState, head first, m."""
+    return np.array([[p.x, p.y, p.z] for p in msg.link_points], dtype=float)
+
+
+def quaternion_matrix(x, y, z, w):
+    """Rotation matrix of a quaternion (normalised here; inertial from body)."""
+    q = np.array([w, x, y, z], dtype=float)
+    norm = np.linalg.norm(q)
+    if not np.isfinite(norm) or norm < 1e-12:
+        raise ValueError("orientation quaternion has zero or non-finite length")
+    w, x, y, z = q / norm
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def dorsal_normal(msg):
+    """Unit normal of the chain plane on the dorsal side (body z, inertial frame)."""
+    q = msg.orientation
+    return quaternion_matrix(q.x, q.y, q.z, q.w)[:, 2]
+
+
+def link_centres(points):
+    """(n, 3) link mid-points."""
+    points = np.asarray(points, dtype=float)
+    return 0.5 * (points[:-1] + points[1:])
+
+
+def centre_of_mass(points):
+    """The chain's centre of mass: the links are uniform and of equal mass, so the mean of
+    their mid-points."""
+    return link_centres(points).mean(axis=0)
+
+
+def link_frames(points, normal):
+    """Per link (n, 3, 3) rotation whose columns are: along the link towards the head, the
+    chord axis (in the chain plane), the dorsal normal; and (n,) link lengths."""
+    points = np.asarray(points, dtype=float)
+    normal = np.asarray(normal, dtype=float)
+    d = points[:-1] - points[1:]
+    length = np.linalg.norm(d, axis=1)
+    x = d / np.where(length > 0, length, 1.0)[:, None]
+    y = np.cross(normal, x)
+    y /= np.maximum(np.linalg.norm(y, axis=1), 1e-12)[:, None]
+    z = np.cross(x, y)  # = normal when x lies in the plane (it does, up to round-off)
+    return np.stack([x, y, z], axis=2), length
+
+
+def strip_corners(points, normal, chord_m=CHORD_M, offset_m=0.0):
+    """(n, 4, 3) corners of each link's airfoil strip: head end +chord/2, head end -chord/2,
+    tail end -chord/2, tail end +chord/2 (along the chord axis), shifted ``offset_m`` along
+    the dorsal normal (e.g. +depth/2 for the dorsal face)."""
+    points = np.asarray(points, dtype=float)
+    frames, _ = link_frames(points, normal)
+    half = 0.5 * chord_m * frames[:, :, 1]
+    shift = offset_m * np.asarray(normal, dtype=float)
+    head, tail = points[:-1] + shift, points[1:] + shift
+    return np.stack([head + half, head - half, tail - half, tail + half], axis=1)
+
+
+def link_mesh(points, normal, chord_m=CHORD_M, depth_m=DEPTH_M):
+    """Each link as a closed box of the chord and depth: (vertices (24 n, 3), normals
+    (24 n, 3), triangles (12 n, 3) int, face kind per vertex (24 n,) of 'dorsal', 'ventral',
+    'side'). Faces have their own vertices so that each is coloured and lit flat."""
+    normal = np.asarray(normal, dtype=float)
+    top = strip_corners(points, normal, chord_m, +0.5 * depth_m)
+    bot = strip_corners(points, normal, chord_m, -0.5 * depth_m)
+    frames, _ = link_frames(points, normal)
+    verts, norms, tris, kinds = [], [], [], []
+    for k in range(top.shape[0]):
+        t, b = top[k], bot[k]
+        x, y, z = frames[k, :, 0], frames[k, :, 1], frames[k, :, 2]
+        faces = (  # (4 corners counter-clockwise seen from outside, outward normal, kind)
+            ((t[0], t[1], t[2], t[3]), z, "dorsal"),
+            ((b[0], b[3], b[2], b[1]), -z, "ventral"),
+            ((t[0], t[3], b[3], b[0]), y, "side"),
+            ((t[1], b[1], b[2], t[2]), -y, "side"),
+            ((t[0], b[0], b[1], t[1]), x, "side"),
+            ((t[3], t[2], b[2], b[3]), -x, "side"),
+        )
+        for quad, n_out, kind in faces:
+            base = len(verts)
+            verts.extend(quad)
+            norms.extend([n_out] * 4)
+            kinds.extend([kind] * 4)
+            tris.append((base, base + 1, base + 2))
+            tris.append((base, base + 2, base + 3))
+    return (np.array(verts), np.array(norms), np.array(tris, dtype=np.uint32),
+            np.array(kinds))
+
+
+def face_colors(kinds):
+    """(m, 3) uint8 colours for the face kinds of ``link_mesh``."""
+    table = {"dorsal": DORSAL_RGB, "ventral": VENTRAL_RGB, "side": SIDE_RGB}
+    return np.array([table[k] for k in kinds], dtype=np.uint8)
+
+
+def force_arrows(points, forces, scale_m_per_n=FORCE_SCALE_M_PER_N):
+    """(origins (n, 3), vectors (n, 3)): the aerodynamic force of each link at its centre,
+    ``scale_m_per_n`` metres per newton."""
+    f = np.asarray(forces, dtype=float).reshape(-1, 3)
+    return link_centres(points), scale_m_per_n * f
+
+
+def state_geometry(msg, chord_m=CHORD_M, depth_m=DEPTH_M):
+    """Everything drawn of one ChainState, in the inertial frame: a dict of ``points``,
+    ``normal``, ``com``, ``head``, ``frames``, ``lengths``, ``centres``, ``forces``."""
+    points = chain_points(msg)
+    normal = dorsal_normal(msg)
+    frames, lengths = link_frames(points, normal)
+    return {
+        "points": points, "normal": normal, "com": centre_of_mass(points),
+        "head": points[0], "frames": frames, "lengths": lengths,
+        "centres": link_centres(points),
+        "forces": np.array([_vec(f) for f in msg.aero_force], dtype=float).reshape(-1, 3),
+        "com_velocity": _vec(msg.com_velocity),
+    }
+
+
+def rotation_quaternion(m):
+    """(x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    m = np.asarray(m, dtype=float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
+        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
+        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
+        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
+        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
+    q = np.array([x, y, z, w])
+    return q / np.linalg.norm(q)
+
+
+def ground_grid(lo_xy, hi_xy, z_m, spacing_m=1.0):
+    """Line segments (k, 2, 3) of a square grid covering lo_xy..hi_xy (widened to whole
+    spacings plus one) at height ``z_m``: the ground plane under a trajectory."""
+    lo = np.floor(np.asarray(lo_xy, dtype=float) / spacing_m) * spacing_m - spacing_m
+    hi = np.ceil(np.asarray(hi_xy, dtype=float) / spacing_m) * spacing_m + spacing_m
+    xs = np.arange(lo[0], hi[0] + 0.5 * spacing_m, spacing_m)
+    ys = np.arange(lo[1], hi[1] + 0.5 * spacing_m, spacing_m)
+    segs = [((x, lo[1], z_m), (x, hi[1], z_m)) for x in xs]
+    segs += [((lo[0], y, z_m), (hi[0], y, z_m)) for y in ys]
+    return np.array(segs, dtype=float)
+
+
+def ground_level(min_z_m, step_m=1.0, clearance_m=0.5):
+    """Height of the drawn ground: ``clearance_m`` under the lowest point, down to a whole
+    ``step_m`` (so that it moves in steps while a glide descends)."""
+    return float(np.floor((min_z_m - clearance_m) / step_m) * step_m)
