@@ -259,10 +259,21 @@ def test_recorder_never_overwrites_and_default_names_never_collide(tmp_path):
     assert r.wait(timeout=60) == 2
     log = (tmp_path / "taken.log").read_text()
     assert "exists" in log and "overwrite" in log and "Traceback" not in log
-    # overwrite:=true replaces a bag folder, never a folder with other files in it.
+    # overwrite:=true replaces a bag folder, never a folder with other files in it: not a
+    # directory named like an MCAP, not another tool's .mcap, not an empty folder.
     r = start("snake_glider_sim", "record", {"output": str(existing), "overwrite": "true"},
               domain, tmp_path / "taken2.log")
     assert r.wait(timeout=60) == 2 and (existing / "precious.txt").read_text() == "keep me"
+    for name, make in (("dirlike", lambda p: (p / "dirlike_0.mcap").mkdir()),
+                       ("othertool", lambda p: (p / "other_tool.mcap").write_bytes(b"data")),
+                       ("empty", lambda p: None)):
+        folder = tmp_path / name
+        folder.mkdir()
+        make(folder)
+        r = start("snake_glider_sim", "record", {"output": str(folder), "overwrite": "true"},
+                  domain, tmp_path / "ow.log")
+        assert r.wait(timeout=60) == 2, name
+        assert "not a bag folder" in (tmp_path / "ow.log").read_text() and folder.exists()
     # A .mcap name, and places that cannot be written: one line, exit 2.
     for bad in (str(tmp_path / "x.mcap"), "/proc/x", "/dev/full/x"):
         r = start("snake_glider_sim", "record", {"output": bad}, domain, tmp_path / "bad.log")
@@ -290,6 +301,18 @@ def test_recorder_never_overwrites_and_default_names_never_collide(tmp_path):
             p.send_signal(signal.SIGINT)
         errs = [p.communicate(timeout=30)[1] for p in recs]
     assert [p.returncode for p in recs] == [0, 0], errs
+    # overwrite:=true of a bag that a running recorder is writing is refused.
+    live = tmp_path / "live"
+    first = start("snake_glider_sim", "record", {"output": str(live)}, domain,
+                  tmp_path / "live1.log")
+    try:
+        assert _wait_for(tmp_path / "live1.log", "recording", 60)
+        second = start("snake_glider_sim", "record", {"output": str(live), "overwrite": "true"},
+                       domain, tmp_path / "live2.log")
+        assert second.wait(timeout=60) == 2
+        assert "being written by a running recorder" in (tmp_path / "live2.log").read_text()
+    finally:
+        assert stop(first) == 0
     folders = sorted((work / "bags").iterdir())
     assert len(folders) == 2, folders
     from rosbags.rosbag2 import Reader

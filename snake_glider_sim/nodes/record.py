@@ -25,7 +25,9 @@ look like gaps of each other) and reports them in the log and the metadata.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
+import fcntl
 import json
 import os
 import re
@@ -55,6 +57,7 @@ QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 #: rosbag2's metadata format written here (Jazzy and Kilted write 9).
 BAG_VERSION = 9
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 #: Set when writing failed; main() then exits non-zero (the bag is incomplete).
 _WRITE_FAILED = []
@@ -198,8 +201,38 @@ def default_output(directory="bags"):
 
 
 def _is_bag_folder(path):
-    names = os.listdir(path)
-    return all(n == "metadata.yaml" or n.endswith(".mcap") for n in names)
+    """Whether ``path`` holds only what ``record`` writes there: metadata.yaml and
+    ``<name>_<k>.mcap`` regular files (MCAP magic or empty), at least one of them."""
+    name = os.path.basename(os.path.normpath(path))
+    entries = os.listdir(path)
+    if not entries:
+        return False
+    for entry in entries:
+        full = os.path.join(path, entry)
+        if os.path.islink(full) or not os.path.isfile(full):
+            return False
+        if entry == "metadata.yaml":
+            continue
+        if not re.fullmatch(re.escape(name) + r"_\d+\.mcap", entry):
+            return False
+        with open(full, "rb") as fh:
+            head = fh.read(8)
+        if head and head != MCAP_MAGIC:
+            return False
+    return True
+
+
+def _in_use(path):
+    """Whether a running recorder holds one of the bag's MCAP files (its flock)."""
+    for entry in os.listdir(path):
+        if entry.endswith(".mcap"):
+            with open(os.path.join(path, entry), "rb") as fh:
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    return True
+                fcntl.flock(fh, fcntl.LOCK_UN)
+    return False
 
 
 def prepare_output(output, overwrite):
@@ -214,10 +247,19 @@ def prepare_output(output, overwrite):
                               "set overwrite:=true")
         if not os.path.isdir(output) or os.path.islink(output) or not _is_bag_folder(output):
             raise RecordError(f"parameter output: {output!r} exists and is not a bag folder "
-                              "(only metadata.yaml and .mcap files); not overwriting it")
+                              "written by record (only metadata.yaml and <name>_N.mcap "
+                              "files); not overwriting it")
+        if _in_use(output):
+            raise RecordError(f"parameter output: {output!r} is being written by a running "
+                              "recorder; not overwriting it")
         shutil.rmtree(output)
+    parent = os.path.dirname(os.path.abspath(output))
+    ancestor = parent
+    while not os.path.exists(ancestor):
+        ancestor = os.path.dirname(ancestor)
+    if not os.path.isdir(ancestor):
+        raise RecordError(f"parameter output: {ancestor!r} is a file, not a directory")
     try:
-        parent = os.path.dirname(os.path.abspath(output))
         os.makedirs(parent, exist_ok=True)
         os.mkdir(output)
     except OSError as exc:
@@ -280,7 +322,11 @@ class RecordNode(Node):
         self.path = os.path.join(folder, self.mcap_name)
         try:
             self._fh = open(self.path, "xb")
+            # Held while recording: overwrite:=true of another recorder checks it.
+            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)  # nothing of ours left behind to block the next try
             raise RecordError(f"parameter output: cannot write {self.path!r} "
                               f"({exc.strerror or type(exc).__name__})") from None
         self.writer = Writer(self._fh, chunk_size=chunk, compression=CompressionType.NONE)
@@ -388,6 +434,18 @@ class RecordNode(Node):
         meta["dropped_states"] = str(self.dropped)
         meta["lost_messages"] = str(self.lost)
         text = self.bag_metadata()
+        try:
+            if os.fstat(self._fh.fileno()).st_ino != os.stat(self.path).st_ino:
+                raise FileNotFoundError(f"{self.path} was removed or replaced while recording")
+        except OSError as exc:
+            self.write_error = self.write_error or exc
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            _WRITE_FAILED.append(exc)
+            print(f"record: error: {self.folder}: the bag was removed or replaced while "
+                  f"recording; the {sum(ch.count for ch in self.channels.values())} messages "
+                  f"written are lost", file=sys.stderr, flush=True)
+            return
         try:
             self.writer.add_metadata("snake_glider_run", meta)
             self.writer.add_metadata("rosbag2", {"serialized_metadata": text})
