@@ -77,5 +77,12 @@ example-bag: setup
 	rm -rf bags/example && $(VENV)/bin/ros2 run snake_glider_sim glide --duration 3 \
 	  --output bags/example/lqr_n3_3s --no-rrd && rm -rf bags/example/lqr_n3_3s_logs
 
+# Pictures of the replay of the committed example for the README (docs/screenshots/*.png):
+# the Rerun web viewer in headless Chromium; needs `apt-get install -y chromium` and
+# `$(PY) -m pip install -r requirements-screenshots.txt` (Playwright, no browser download).
+.PHONY: screenshots
+screenshots: setup
+	$(PY) tools/screenshots.py --bag bags/example/lqr_n3_3s --out docs/screenshots
+
 clean:
 	rm -rf build $(VENV) *.egg-info

@@ -203,6 +203,11 @@ def test_rerun_view_logs_live_and_starts_a_new_recording_on_reset(tmp_path):
     view = subprocess.Popen([sys.executable, "-m", "snake_glider_sim.ros2_run", "run",
                              "snake_glider_sim", "rerun_view", "--save", str(live)],
                             stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+    # The markers node and the recorder on the same runs: the markers start over too.
+    markers = start("snake_glider_sim", "markers", {}, domain, tmp_path / "markers.log")
+    bag = tmp_path / "bag"
+    record = start("snake_glider_sim", "record", {"output": str(bag), "topics": "[markers]"},
+                   domain, tmp_path / "record.log")
     sims = []
     mon = Monitor(domain)
     try:
@@ -210,7 +215,7 @@ def test_rerun_view_logs_live_and_starts_a_new_recording_on_reset(tmp_path):
         for n, end in ((3, 1.0), (4, 0.5)):
             sim = start("snake_glider_sim", "sim", {
                 "n_links": n, "real_time_factor": 0.0, "wait_for_command": "false",
-                "min_subscribers": 2, "end_time_s": end}, domain,
+                "min_subscribers": 3, "end_time_s": end}, domain,
                 tmp_path / f"sim{n}.log")
             sims.append(sim)
             assert mon.spin_until(lambda s: s.n_links == n and stamp(s) >= end - 1e-9, 60), \
@@ -223,6 +228,17 @@ def test_rerun_view_logs_live_and_starts_a_new_recording_on_reset(tmp_path):
             stop(sim)
         code = stop(view)
         log.close()
+        assert stop(markers) == 0 and stop(record) == 0
+    arrays = _decode(bag, ["/markers"])["/markers"]
+    links = [sum(m.ns == "links" for m in a.markers) for a in arrays]
+    restart = links.index(4)
+    assert set(links[:restart]) == {3} and set(links[restart:]) == {4}, links
+    assert arrays[restart].markers[0].action == 3  # DELETEALL first, then the new chain
+    assert not any(m.action == 3 for a in arrays[:restart] + arrays[restart + 1:]
+                   for m in a.markers)
+    assert stamp(arrays[restart].markers[0]) < 0.05
+    trail = [m for m in arrays[restart].markers if m.ns == "trail"]
+    assert trail == []  # the trail starts over (one point: no strip yet)
     text = open(tmp_path / "view.log").read()
     assert code == 0, text
     assert "logged" in text and "in 2 recording(s)" in text, text
@@ -276,3 +292,41 @@ def test_markers_bad_parameters_give_one_line(param, expect):
     _one_line_error([sys.executable, "-m", "snake_glider_sim.ros2_run", "run",
                      "snake_glider_sim", "markers", "--ros-args", "-p", param],
                     ros_env(new_domain()), expect)
+
+
+def test_rerun_view_serve_binds_loopback_and_leaves_nothing(tmp_path):
+    """--serve: the web viewer and its gRPC port on 127.0.0.1 only; SIGINT stops the rerun
+    binary it started and frees both ports."""
+    import socket
+
+    socks = [socket.socket() for _ in range(2)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    grpc, web = (s.getsockname()[1] for s in socks)
+    for s in socks:
+        s.close()
+
+    def listening():
+        out = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
+        return sorted(line.split()[3] for line in out.splitlines()
+                      if int(line.split()[3].rsplit(":", 1)[1]) in (grpc, web))
+
+    domain = new_domain()
+    log = open(tmp_path / "view.log", "w")
+    view = subprocess.Popen([sys.executable, "-m", "snake_glider_sim.ros2_run", "run",
+                             "snake_glider_sim", "rerun_view", "--serve", "--grpc-port",
+                             str(grpc), "--web-port", str(web)], stdout=log,
+                            stderr=subprocess.STDOUT, env=ros_env(domain), cwd=REPO)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and view.poll() is None and not (
+                len(listening()) == 2 and "logging /state to web viewer on http://127.0.0.1"
+                in open(tmp_path / "view.log").read()):
+            time.sleep(0.2)
+        assert listening() == sorted([f"127.0.0.1:{grpc}", f"127.0.0.1:{web}"]), \
+            open(tmp_path / "view.log").read()
+    finally:
+        code = stop(view, signal.SIGINT)
+        log.close()
+    assert code == 0, open(tmp_path / "view.log").read()
+    assert listening() == []

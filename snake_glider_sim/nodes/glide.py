@@ -1,9 +1,10 @@
 """The main job: ``ros2 run snake_glider_sim glide`` (what ``make glide`` runs).
 
 Starts the recorder, the markers node (unless --no-markers), the simulator and a controller
-as separate processes on one ROS domain (and, with ``--namespace NS`` or ``--ros-args -r __ns:=NS``, in one namespace), runs the glide
-for ``--duration`` seconds of sim time, stops them (SIGINT, sim first, recorder last), converts
-the bag to a Rerun recording and prints a summary.
+as separate processes on one ROS domain (and, with ``--namespace NS`` or ``--ros-args -r
+__ns:=NS``, in one namespace), runs the glide for ``--duration`` seconds of sim time, stops
+them (SIGINT, sim first, recorder last), converts the bag to a Rerun recording and prints a
+summary.
 
 glide owns what it starts: every child runs in its own process group and gets SIGTERM from the
 kernel if glide dies; SIGINT, SIGTERM or SIGHUP to glide at any moment (start-up, spawning,
@@ -258,8 +259,20 @@ def _bag_paths(output, controller, n_links, overwrite):
     if bag.endswith(".mcap"):
         raise ValueError(f"--output {output}: the recorder writes a rosbag2 bag folder, give a "
                          f"folder name (the MCAP inside is <folder>/<name>_0.mcap)")
-    if os.path.lexists(bag) and not overwrite:
-        raise ValueError(f"--output {output} exists; choose another name or pass --overwrite")
+    # The bag, its .rrd and its logs folder: none is written over without --overwrite, and
+    # never through a symbolic link (that could land anywhere).
+    taken = [p for p in (bag, bag + ".rrd", bag + "_logs") if os.path.lexists(p)]
+    if taken and not overwrite:
+        raise ValueError(f"--output {output}: {taken[0]} exists; choose another name or pass "
+                         f"--overwrite")
+    links = [p for p in (bag + ".rrd", bag + "_logs") if os.path.islink(p)]
+    if links:
+        raise ValueError(f"--output {output}: {links[0]} is a symbolic link; not writing "
+                         f"through it")
+    if os.path.isdir(bag + "_logs"):
+        for name in os.listdir(bag + "_logs"):  # old logs (unlink: a link, not its target)
+            if name.endswith(".log"):
+                os.unlink(os.path.join(bag + "_logs", name))
     parent = os.path.dirname(os.path.abspath(bag))
     try:
         os.makedirs(parent, exist_ok=True)
@@ -301,6 +314,9 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     ``.summary`` set, after every child has been stopped."""
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    if not isinstance(duration, (int, float)) or not math.isfinite(duration) or \
+            not 0 < duration <= 1e6:
+        raise ValueError(f"--duration must be in (0, 1e6] s of sim time, got {duration!r}")
     signals = signals or _Signals()  # not installed: only the Python default handlers act
     domain, domain_source = resolve_domain(domain_id)
     namespace = normalise_namespace(namespace)
@@ -346,11 +362,12 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     try:
         try:
             phase("starting the nodes")
-            nodes = [("record", "snake_glider_sim", "record", rec_params)]
-            if markers:  # 3D markers of the chain for RViz / Foxglove, recorded too
-                nodes.append(("markers", "snake_glider_sim", "markers",
-                              {"rate_hz": float(markers_rate_hz)}))
-            nodes += [(controller, "snake_glider_control", controller,
+            # (the markers node first, so it is stopped last: sim, controller, recorder and
+            # then it; its arrays are recorded: 3D for RViz / Foxglove from the bag too)
+            nodes = [("markers", "snake_glider_sim", "markers",
+                      {"rate_hz": float(markers_rate_hz)})] if markers else []
+            nodes += [("record", "snake_glider_sim", "record", rec_params),
+                      (controller, "snake_glider_control", controller,
                        {"n_links": n_links, **(controller_params or {})}),
                       ("sim", "snake_glider_sim", "sim", sim_params)]
             for name, pkg, exe, params in nodes:
@@ -380,6 +397,8 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                      lambda m: last.__setitem__("msg", m), 100)
             executor = SingleThreadedExecutor(context=ctx)
             executor.add_node(node)
+            state_topic = node.resolve_topic_name(STATE_TOPIC)
+            next_graph_check = 0.0
             # (a diverged or failed sim freezes: its time will not reach the duration)
             ended = {ChainState.STATUS_DIVERGED, ChainState.STATUS_FAILED}
             phase("the glide")
@@ -389,6 +408,15 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                 msg = last.get("msg")
                 if msg is not None:
                     summary["final_time_s"] = common.msg_to_time(msg.header.stamp)
+                if time.monotonic() >= next_graph_check:
+                    # Another simulator on this topic (a second glide on the domain without
+                    # its own namespace) would feed this monitor and the bag: refuse.
+                    next_graph_check = time.monotonic() + 0.5
+                    if len(node.get_publishers_info_by_topic(state_topic)) > 1:
+                        failure = (f"another simulator publishes {state_topic} on ROS domain "
+                                   f"{domain}; give this glide its own --namespace or "
+                                   f"--domain-id")
+                        break
                 gone = children.failed()
                 if gone:
                     failure = (f"{gone[0]} exited with code {gone[1]} "

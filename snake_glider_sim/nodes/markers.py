@@ -105,6 +105,16 @@ def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCAL
     return out
 
 
+def state_stamp(data):
+    """(sec, nanosec) of a serialised ChainState (CDR: a 4-byte encapsulation header, then
+    header.stamp), or None when the bytes cannot be one."""
+    import struct
+
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    return struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+
+
 class MarkersNode(Node):
     def __init__(self):
         super().__init__("markers")
@@ -135,34 +145,54 @@ class MarkersNode(Node):
         self.force_scale = float(values["force_scale_m_per_n"])
         self.forces = forces
         self.trail = []
-        self.last = None  # (stamp s, n_links) of the last state seen
+        self.last_t = None  # stamp (s) of the last state seen
+        self.last_n = None  # n_links of the last state displayed
+        self.pending_delete = False  # a DELETEALL goes first in the next array
         self.last_slot = None  # floor(t * rate_hz) of the last published state
         self.published = 0
         self.pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
+        # Raw: a state that is not displayed costs only a look at its stamp (most of them at
+        # 100 Hz of states and 30 Hz of display); the displayed ones are deserialised.
+        self._type = ChainState
         self.create_subscription(ChainState, STATE_TOPIC,
-                                 common.guarded(self, self._on_state), STATE_QOS)
+                                 common.guarded(self, self._on_raw_state), STATE_QOS, raw=True)
         self.get_logger().info(f"markers of {self.resolve_topic_name(STATE_TOPIC)} on "
                                f"{self.resolve_topic_name(MARKERS_TOPIC)} at "
                                f"{self.rate_hz:g} Hz of sim time")
 
-    def _on_state(self, msg):
+    def _on_raw_state(self, data):
+        stamp = state_stamp(data)
+        if stamp is None:
+            self.get_logger().warning("unreadable state message ignored",
+                                      throttle_duration_sec=5.0)
+            return
+        t = stamp[0] + stamp[1] * 1e-9
+        back = self.last_t is not None and t < self.last_t - 1e-9
+        self.last_t = t
+        if back:  # a reset or a restarted simulator: start over
+            self.trail.clear()
+            self.last_slot = None
+            self.pending_delete = True
+        slot = math.floor(t * self.rate_hz + 1e-6)
+        if slot == self.last_slot:
+            return
+        from rclpy.serialization import deserialize_message
+
+        self._on_state(deserialize_message(data, self._type), slot)
+
+    def _on_state(self, msg, slot):
         from .bag import valid_chain_state
 
         if not valid_chain_state(msg):
             self.get_logger().warning("state with arrays inconsistent with n_links ignored",
                                       throttle_duration_sec=5.0)
             return
-        t = common.msg_to_time(msg.header.stamp)
-        restart = self.last is not None and (t < self.last[0] - 1e-9
-                                             or msg.n_links != self.last[1])
-        self.last = (t, msg.n_links)
-        if restart:
+        if self.last_n is not None and msg.n_links != self.last_n:
             self.trail.clear()
-            self.last_slot = None
-        slot = math.floor(t * self.rate_hz + 1e-6)
-        if slot == self.last_slot:
-            return
+            self.pending_delete = True
+        self.last_n = msg.n_links
         self.last_slot = slot
+        restart, self.pending_delete = self.pending_delete, False
         if self.trail_length:
             p = msg.link_points[0]
             self.trail.append((p.x, p.y, p.z))
@@ -176,7 +206,11 @@ class MarkersNode(Node):
 
 
 def main(argv=None):
-    return common.run_node(MarkersNode, argv)
+    try:
+        return common.run_node(MarkersNode, argv)
+    except KeyboardInterrupt:  # a stop signal while the node was being built
+        print("markers: interrupted during start-up", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

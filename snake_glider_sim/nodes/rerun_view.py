@@ -43,6 +43,17 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 SERVER_START_TIMEOUT_S = 20.0
 
 
+#: The servers this process started (own process groups); stopped however it ends.
+_SERVERS = []
+
+
+def _stop_servers():
+    from .glide import stop_group
+
+    while _SERVERS:
+        stop_group(_SERVERS.pop(), (5.0, 3.0))
+
+
 class ViewError(ValueError):
     """Bad arguments or no viewer to log to; the message says why (one line)."""
 
@@ -137,6 +148,9 @@ class RerunViewNode(Node):
         self.logged = 0
         self.server = None
         self.url = None
+        # (the subscription first: once a server runs, nothing slow or failing comes after)
+        self.create_subscription(ChainState, common.STATE_TOPIC,
+                                 common.guarded(self, self._on_state), STATE_QOS)
         if args.serve:
             _check_free("--grpc-port", args.grpc_port)
             _check_free("--web-port", args.web_port)
@@ -159,8 +173,6 @@ class RerunViewNode(Node):
                 self._start_rerun(["--bind", BIND, "--port", str(args.grpc_port)],
                                   own_group=False)
                 where = f"a native viewer ({self.url})"
-        self.create_subscription(ChainState, common.STATE_TOPIC,
-                                 common.guarded(self, self._on_state), STATE_QOS)
         self.get_logger().info(f"logging {self.resolve_topic_name(common.STATE_TOPIC)} to "
                                f"{where}")
 
@@ -170,19 +182,22 @@ class RerunViewNode(Node):
         p = subprocess.Popen([rerun_binary(), *opts], stdin=subprocess.DEVNULL,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
                              **kwargs)
-        deadline = time.monotonic() + SERVER_START_TIMEOUT_S
-        while not _port_open(self.args.grpc_port):
-            if p.poll() is not None:
-                raise ViewError(f"the rerun viewer exited with code {p.returncode} at "
-                                f"start-up")
-            if time.monotonic() > deadline:
-                if own_group:
-                    from .glide import stop_group
-
-                    stop_group(p, (3.0, 2.0))
-                raise ViewError(f"the rerun viewer did not open {BIND}:"
-                                f"{self.args.grpc_port} within {SERVER_START_TIMEOUT_S:g} s")
-            time.sleep(0.1)
+        if own_group:
+            _SERVERS.append(p)
+        try:
+            deadline = time.monotonic() + SERVER_START_TIMEOUT_S
+            while not _port_open(self.args.grpc_port):
+                if p.poll() is not None:
+                    raise ViewError(f"the rerun viewer exited with code {p.returncode} at "
+                                    f"start-up")
+                if time.monotonic() > deadline:
+                    raise ViewError(f"the rerun viewer did not open {BIND}:"
+                                    f"{self.args.grpc_port} within "
+                                    f"{SERVER_START_TIMEOUT_S:g} s")
+                time.sleep(0.1)
+        except BaseException:  # (a Ctrl-C too): a server of ours is not left behind
+            _stop_servers()
+            raise
         return p
 
     def _new_recording(self, msg):
@@ -227,11 +242,8 @@ class RerunViewNode(Node):
 
     def close(self):
         self._end_recording()
-        if self.server is not None:
-            from .glide import stop_group
-
-            stop_group(self.server, (5.0, 3.0))
-            self.server = None
+        _stop_servers()
+        self.server = None
         print(f"rerun_view: logged {self.logged} states in {self.recordings} recording(s)",
               flush=True)
 
@@ -245,7 +257,13 @@ def main(argv=None):
     except ViewError as exc:
         print(f"rerun_view: error: {exc}", file=sys.stderr)
         return 2
-    return common.run_node(lambda: RerunViewNode(args), argv)
+    try:
+        return common.run_node(lambda: RerunViewNode(args), argv)
+    except KeyboardInterrupt:  # a stop signal while the node was being built
+        print("rerun_view: interrupted during start-up", file=sys.stderr)
+        return 130
+    finally:
+        _stop_servers()
 
 
 if __name__ == "__main__":
