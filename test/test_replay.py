@@ -103,8 +103,17 @@ def _copy_with(path, state_schema=None, encoding="cdr", mutate=None, topics=("/s
         w.finish()
 
 
+def _nan_points(data):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from snake_glider_msgs.msg import ChainState
+
+    msg = deserialize_message(data, ChainState)
+    msg.link_points[1].x = float("nan")
+    return serialize_message(msg)
+
+
 @pytest.mark.parametrize("attack", ["other_type", "json_encoding", "short_arrays",
-                                    "garbage_bytes", "two_state_topics"])
+                                    "garbage_bytes", "nan_points", "two_state_topics"])
 def test_hostile_recordings_give_one_line(tmp_path, attack):
     path = str(tmp_path / "bad.mcap")
 
@@ -120,6 +129,7 @@ def test_hostile_recordings_give_one_line(tmp_path, attack):
               "json_encoding": dict(encoding="json"),
               "short_arrays": dict(mutate=short_arrays),
               "garbage_bytes": dict(mutate=lambda d: d[:4] + bytes(len(d) - 4)[:9]),
+              "nan_points": dict(mutate=_nan_points),
               "two_state_topics": dict(topics=("/robot1/state", "/robot2/state"))}[attack]
     _copy_with(path, **kwargs)
     r = run_replay(path, "--output", str(tmp_path / "out.rrd"))
@@ -127,7 +137,28 @@ def test_hostile_recordings_give_one_line(tmp_path, attack):
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("replay: error:"), r.stderr
-    expected = {"other_type": "none of the", "json_encoding": "encoding 'json'",
-                "short_arrays": "none of the", "garbage_bytes": "none of the",
+    expected = {"other_type": "readable, consistent", "json_encoding": "encoding 'json'",
+                "short_arrays": "readable, consistent", "garbage_bytes": "readable, consistent",
+                "nan_points": "readable, consistent",
                 "two_state_topics": "several state topics"}[attack]
     assert expected in lines[0], lines[0]
+
+
+def test_metadata_yaml_that_lies_is_not_followed(tmp_path):
+    """metadata.yaml naming files outside the folder, twice, or not a list: the folder's own
+    .mcap is read, with a warning; nothing outside the folder is touched."""
+    import shutil
+
+    for i, paths in enumerate(["['../../etc/passwd']", "['lqr_n3_3s_0.mcap', 'lqr_n3_3s_0.mcap']",
+                               "'lqr_n3_3s_0.mcap'", "[*a]"]):
+        bag = tmp_path / f"b{i}" / "lqr_n3_3s"
+        shutil.copytree(EXAMPLE, bag)
+        meta = bag / "metadata.yaml"
+        text = meta.read_text()
+        start = text.index("relative_file_paths:")
+        end = text.index("files:", start)
+        meta.write_text(text[:start] + f"relative_file_paths: {paths}\n  " + text[end:])
+        r = run_replay(str(bag), "--output", str(tmp_path / f"b{i}.rrd"))
+        assert r.returncode == 0 and "Traceback" not in r.stderr, (paths, r.stderr)
+        assert r.stdout.split("->")[0] == run_replay(EXAMPLE_MCAP, "--output", str(
+            tmp_path / "ref.rrd")).stdout.split("->")[0], paths  # every state once

@@ -7,6 +7,7 @@ schemas (mcap_ros2), so a recording is read the way an independent tool reads it
 from __future__ import annotations
 
 import glob
+import math
 import os
 from struct import error as struct_error
 
@@ -20,20 +21,32 @@ class ReplayError(Exception):
     """The recording cannot be replayed; the message says why."""
 
 
-def bag_files(path):
-    """The MCAP files of a bag folder (in metadata.yaml's order) or ``[path]`` for a file."""
+#: Largest metadata.yaml read (a real one is a few kB; an alias bomb is refused unread).
+MAX_METADATA_BYTES = 1 << 20
+#: Largest MCAP chunk (uncompressed) or record accepted: the recorder writes 64 KiB chunks;
+#: a 20 kB file that claims gigabytes (a compression bomb) is refused, not inflated.
+MAX_CHUNK_BYTES = 256 << 20
+
+
+def bag_files(path, warnings=None):
+    """The MCAP files of a bag folder (in metadata.yaml's order) or ``[path]`` for a file.
+
+    metadata.yaml is trusted only as far as it names files of the folder itself (basenames,
+    each once); when it is damaged or names files that are not there, the folder's own
+    ``*.mcap`` files are read instead, with a warning appended to ``warnings``."""
+    warnings = [] if warnings is None else warnings
     if os.path.isdir(path):
         meta = os.path.join(path, "metadata.yaml")
         names = None
         if os.path.isfile(meta):
-            import yaml
-
-            try:
-                with open(meta) as fh:
-                    info = yaml.safe_load(fh)["rosbag2_bagfile_information"]
-                names = [os.path.basename(str(p)) for p in info["relative_file_paths"]]
-            except (OSError, yaml.YAMLError, KeyError, TypeError):
-                names = None  # a damaged metadata.yaml: fall back to the folder's files
+            names = _metadata_files(meta)
+            if names is None:
+                warnings.append(f"{meta}: damaged or not rosbag2 metadata; reading the "
+                                "folder's .mcap files")
+            elif not all(os.path.isfile(os.path.join(path, n)) for n in names):
+                warnings.append(f"{meta}: names files that are not in the folder; reading "
+                                "the folder's .mcap files")
+                names = None
         files = [os.path.join(path, n) for n in names] if names else \
             sorted(glob.glob(os.path.join(path, "*.mcap")))
         files = [f for f in files if os.path.isfile(f)]
@@ -45,6 +58,24 @@ def bag_files(path):
     if not os.path.isfile(path):
         raise ReplayError(f"{path}: not a regular file or a bag folder")
     return [path]
+
+
+def _metadata_files(meta):
+    """metadata.yaml's relative_file_paths as basenames, each once; None if unusable."""
+    import yaml
+
+    try:
+        if os.path.getsize(meta) > MAX_METADATA_BYTES:
+            return None
+        with open(meta) as fh:
+            info = yaml.safe_load(fh)["rosbag2_bagfile_information"]
+        paths = info["relative_file_paths"]
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    if not isinstance(paths, list) or not paths or \
+            not all(isinstance(p, str) and p for p in paths):
+        return None
+    return list(dict.fromkeys(os.path.basename(p) for p in paths))
 
 
 def _check_magic(path):
@@ -67,16 +98,124 @@ def valid_chain_state(msg):
         n = int(msg.n_links)
         if not 2 <= n <= MAX_LINKS:
             return False
-        return (len(msg.link_points) == n + 1 and len(msg.angle_of_attack) == n
+        if not (len(msg.link_points) == n + 1 and len(msg.angle_of_attack) == n
                 and len(msg.joint_names) == n - 1 and len(msg.joint_position) == n - 1
                 and len(msg.joint_effort) == n - 1 and len(msg.roll_pitch_yaw) == 3
-                and len(msg.euler) == 3)
+                and len(msg.euler) == 3 and len(msg.aero_force) in (0, n)):
+            return False
+        # What is drawn and plotted must be finite (the simulator never publishes NaN; a
+        # crafted file may).
+        numbers = [c for p in msg.link_points for c in (p.x, p.y, p.z)]
+        numbers += [c for f in msg.aero_force for c in (f.x, f.y, f.z)]
+        numbers += list(msg.roll_pitch_yaw) + list(msg.euler) + list(msg.angle_of_attack)
+        numbers += list(msg.joint_position) + list(msg.joint_effort)
+        v, q = msg.com_velocity, msg.orientation
+        numbers += [v.x, v.y, v.z, q.x, q.y, q.z, q.w]
+        stamp = msg.header.stamp
+        return all(math.isfinite(x) for x in numbers) and stamp.sec >= 0
     except (AttributeError, TypeError, ValueError):
         return False
 
 
-def read_states(path, topic=None):
-    """Decode the ChainState messages of a bag folder or an MCAP file.
+class StateStream:
+    """The ChainState messages of one state topic of a recording, decoded one at a time.
+
+    Made by ``open_states``. Iterating yields the consistent messages in file order;
+    ``topic`` is the topic read, ``warnings`` (a list of str) grows with damage found and
+    messages skipped, ``count`` and ``skipped`` count what was yielded and left out. Memory
+    stays that of one chunk, however long the recording.
+    """
+
+    def __init__(self, files, topic, channel_ids, warnings):
+        self.files, self.topic, self._ids = files, topic, channel_ids
+        self.warnings = warnings
+        self.count = self.skipped = 0
+        self._first = None
+
+    def _decoded(self):
+        from mcap_ros2.decoder import DecoderFactory
+
+        factory, decoders = DecoderFactory(), {}
+        for file, ids, schemas in self._ids:
+            for channel_id, data in _messages(file, ids, self.warnings):
+                schema = schemas[channel_id]
+                try:
+                    dec = decoders.get((file, schema.id))
+                    if dec is None:
+                        dec = decoders[(file, schema.id)] = factory.decoder_for("cdr", schema)
+                    msg = dec(data)
+                except Exception:  # noqa: BLE001  (any decoder failure is the file's fault)
+                    msg = None
+                if msg is not None and valid_chain_state(msg):
+                    yield msg
+                else:
+                    self.skipped += 1
+
+    def __iter__(self):
+        if self._first is not None:
+            first, self._first = self._first, None
+            self.count += 1
+            yield first
+            rest = self._rest
+        else:
+            rest = self._decoded()
+        for msg in rest:
+            self.count += 1
+            yield msg
+        if self.skipped:
+            self.warnings.append(f"{self.skipped} messages on {self.topic} do not decode as a "
+                                 f"consistent, finite {CHAIN_STATE}; skipped")
+
+    def _peek(self):
+        """Decode up to the first good message, so that a file with none fails before
+        anything is written."""
+        self._rest = self._decoded()
+        self._first = next(self._rest, None)
+        return self._first is not None
+
+
+def _records(file, warnings, read_so_far):
+    """The records of one MCAP file front to back, chunks opened here (size-checked);
+    damage after the first readable messages becomes a warning, before them an error."""
+    from mcap.exceptions import McapError
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    try:
+        with open(file, "rb") as fh:
+            # Front to back (not through the summary at the end), so that a file cut short,
+            # e.g. by a killed recorder, still gives every message before the cut.
+            for record in StreamReader(fh, emit_chunks=True,
+                                       record_size_limit=MAX_CHUNK_BYTES).records:
+                if isinstance(record, Chunk):
+                    if record.uncompressed_size > MAX_CHUNK_BYTES:
+                        raise ValueError(f"a chunk claims {record.uncompressed_size} bytes "
+                                         f"(limit {MAX_CHUNK_BYTES})")
+                    yield from breakup_chunk(record)
+                else:
+                    yield record
+    except (McapError, EOFError, ValueError, KeyError, IndexError, struct_error,
+            UnicodeDecodeError, MemoryError) as exc:
+        why = f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+        if not read_so_far():
+            raise ReplayError(f"{file}: cannot be read ({why})") from None
+        warnings.append(f"{file}: file is damaged after {read_so_far()} state messages "
+                        f"({why}); replaying what was readable")
+
+
+def _messages(file, channel_ids, warnings):
+    """(channel id, data) of the messages on ``channel_ids`` in one file."""
+    from mcap.records import Message
+
+    seen = [0]
+    for record in _records(file, warnings, lambda: seen[0]):
+        if isinstance(record, Message) and record.channel_id in channel_ids:
+            seen[0] += 1
+            yield record.channel_id, record.data
+
+
+def open_states(path, topic=None):
+    """The ChainState messages of a bag folder or an MCAP file, as a ``StateStream``.
 
     Parameters
     ----------
@@ -86,86 +225,64 @@ def read_states(path, topic=None):
         The state topic (e.g. ``/robot1/state``); by default the one topic named ``state``
         (in any namespace) with type ChainState.
 
-    Returns
-    -------
-    (states, topic, warnings) : list of decoded messages, the topic read, list of str
+    Raises ReplayError (one line) when the recording has no usable state topic, several and
+    no ``topic``, or no consistent message on it.
     """
-    from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap_ros2.decoder import DecoderFactory
 
-    files = bag_files(path)
     warnings = []
-    raw = {}          # topic -> list of (schema, data)
-    refused = {}      # topic -> why its messages cannot be decoded
+    files = bag_files(path, warnings)
+    refused, found = {}, {}   # topic -> why not; topic -> [(file, {channel id: schema})]
     for file in files:
         _check_magic(file)
-        schemas, channels = {}, {}
-        read_here = 0
-        try:
-            with open(file, "rb") as fh:
-                # Front to back (not through the summary at the end), so that a file cut
-                # short, e.g. by a killed recorder, still gives every message before the cut.
-                for record in StreamReader(fh).records:
-                    if isinstance(record, Schema):
-                        schemas[record.id] = record
-                    elif isinstance(record, Channel):
-                        schema = schemas.get(record.schema_id)
-                        if not _is_state_topic(record.topic) or \
-                                (topic is not None and record.topic != topic):
-                            continue
-                        if schema is None or schema.name != CHAIN_STATE:
-                            refused.setdefault(record.topic, "its type is "
-                                               f"{schema.name if schema else 'unknown'}, "
-                                               f"not {CHAIN_STATE}")
-                        elif record.message_encoding != "cdr" or schema.encoding != "ros2msg":
-                            refused[record.topic] = (
-                                f"message encoding {record.message_encoding!r} / schema "
-                                f"encoding {schema.encoding!r} (only cdr / ros2msg are read)")
-                        else:
-                            channels[record.id] = (record.topic, schema)
-                    elif isinstance(record, Message) and record.channel_id in channels:
-                        t, schema = channels[record.channel_id]
-                        raw.setdefault(t, []).append((schema, record.data))
-                        read_here += 1
-        except (McapError, EOFError, ValueError, KeyError, IndexError, struct_error,
-                UnicodeDecodeError) as exc:
-            if not read_here:
-                raise ReplayError(f"{file}: cannot be read ({type(exc).__name__}: "
-                                  f"{' '.join(str(exc).split())[:200]})") from None
-            warnings.append(f"{file}: file is damaged after {read_here} state messages "
-                            f"({type(exc).__name__}); replaying what was readable")
-    if not raw:
+        schemas, ids = {}, {}
+        n_msgs = [0]
+        # (damage is reported once, by the decoding pass; here it only ends the scan)
+        for record in _records(file, [], lambda: n_msgs[0] or int(bool(ids))):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                schema = schemas.get(record.schema_id)
+                if not _is_state_topic(record.topic) or \
+                        (topic is not None and record.topic != topic):
+                    continue
+                if schema is None or schema.name != CHAIN_STATE:
+                    refused.setdefault(record.topic, "its type is "
+                                       f"{schema.name if schema else 'unknown'}, "
+                                       f"not {CHAIN_STATE}")
+                elif record.message_encoding != "cdr" or schema.encoding != "ros2msg":
+                    refused[record.topic] = (
+                        f"message encoding {record.message_encoding!r} / schema "
+                        f"encoding {schema.encoding!r} (only cdr / ros2msg are read)")
+                else:
+                    ids.setdefault(record.topic, {})[record.id] = schema
+            elif isinstance(record, Message):
+                if any(record.channel_id in c for c in ids.values()):
+                    n_msgs[0] += 1
+        for t, channels in ids.items():
+            found.setdefault(t, []).append((file, channels))
+    if not found:
         if refused:
             t, why = next(iter(refused.items()))
             raise ReplayError(f"{path}: topic {t} cannot be replayed: {why}")
         what = f"topic {topic}" if topic else "a topic named 'state' (in any namespace)"
         raise ReplayError(f"{path}: no {CHAIN_STATE} messages on {what}")
-    if len(raw) > 1:
-        raise ReplayError(f"{path}: several state topics ({', '.join(sorted(raw))}); "
+    if len(found) > 1:
+        raise ReplayError(f"{path}: several state topics ({', '.join(sorted(found))}); "
                           "choose one with --topic")
-    (chosen, items), = raw.items()
-    factory = DecoderFactory()
-    decoders = {}
-    states, bad = [], 0
-    for schema, data in items:
-        try:
-            dec = decoders.get(schema.id)
-            if dec is None:
-                dec = decoders[schema.id] = factory.decoder_for("cdr", schema)
-            msg = dec(data)
-        except Exception:  # noqa: BLE001  (any decoder failure is the file's fault)
-            bad += 1
-            continue
-        if valid_chain_state(msg):
-            states.append(msg)
-        else:
-            bad += 1
-    if bad:
-        warnings.append(f"{bad} of {len(items)} messages on {chosen} do not decode as a "
-                        f"consistent {CHAIN_STATE} (arrays vs n_links); skipped")
-    if not states:
-        raise ReplayError(f"{path}: none of the {len(items)} messages on {chosen} is a "
-                          f"readable {CHAIN_STATE}")
-    return states, chosen, warnings
+    (chosen, per_file), = found.items()
+    stream = StateStream(files, chosen,
+                         [(f, set(ch), dict(ch)) for f, ch in per_file], warnings)
+    if not stream._peek():
+        raise ReplayError(f"{path}: no message on {chosen} is a readable, consistent "
+                          f"{CHAIN_STATE}")
+    return stream
+
+
+def read_states(path, topic=None):
+    """All of ``open_states(path, topic)`` in a list: (states, topic, warnings).
+
+    For short recordings and tests; ``open_states`` streams a long one."""
+    stream = open_states(path, topic)
+    states = list(stream)
+    return states, stream.topic, stream.warnings
