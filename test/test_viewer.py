@@ -167,6 +167,24 @@ def test_glide_records_markers_that_match_the_chain(tmp_path):
     trail = {(m.ns, m.id): m for m in arrays[-1].markers}[("trail", 0)]
     assert len(trail.points) == len(arrays)  # the head at every displayed state so far
 
+    # Foxglove's own parsers (@foxglove/rosmsg, rosmsg2-serialization) read the markers.
+    import json
+    import shutil
+
+    from ros_helpers import bag_mcap
+
+    foxglove = os.path.join(REPO, "test", "foxglove")
+    if shutil.which("node") is None or not os.path.isdir(os.path.join(foxglove, "node_modules")):
+        pytest.fail("node and test/foxglove/node_modules are needed (make setup installs them)")
+    r = subprocess.run(["node", os.path.join(foxglove, "decode.mjs"), bag_mcap(bag)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["errors"] == [] and out["counts"]["/markers"] == len(arrays)
+    first = out["sample"]["/markers"]["markers"]
+    assert first[0]["ns"] == "links" and first[0]["header"]["frame_id"] == "world"
+    assert first[0]["scale"]["y"] == pytest.approx(p.chord)
+
 
 def _rrd_rows(path):
     """{entity: [(sim_time s, record batch row dict)]} of an .rrd (time-indexed rows)."""

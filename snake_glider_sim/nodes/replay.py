@@ -51,10 +51,19 @@ class Trail(list):
     under everything seen so far: ``log_state`` re-logs it when its level (whole metres
     under the lowest point) or its extent (5 m steps) changes."""
 
-    def __init__(self):
+    def __init__(self, fixed_level_m=None):
         super().__init__()
         self.min_z = self.lo = self.hi = None
         self.logged = None  # (level, lo, hi) of the ground last logged
+        #: A ground logged once for the whole recording (a replay): never re-logged here.
+        self.fixed_level_m = fixed_level_m
+
+    @property
+    def level_m(self):
+        """Height of the ground drawn, or None before any."""
+        if self.fixed_level_m is not None:
+            return self.fixed_level_m
+        return self.logged[0] if self.logged else None
 
     def ground(self, pts):
         """The ground (level, lo_xy, hi_xy) under everything seen, ``pts`` included."""
@@ -133,8 +142,9 @@ def log_state(rec, msg, trail, forces=True):
     ``Trail`` also draws the ground so far; a replay draws it once, see ``log_states``).
 
     Entities: ``world/chain`` (the joints as a line strip, inertial), ``world/joints``,
-    ``world/head_trail``; the follow frame ``world/glider`` (a Transform3D to the centre of
-    mass) with, relative to it, ``body`` (one box per link: real chord and depth, dorsal
+    ``world/head_trail``, with a Trail ``world/position`` and ``world/height`` (the centre
+    of mass and its drop line to the ground); the follow frame ``world/glider`` (a
+    Transform3D to the centre of mass) with, relative to it, ``body`` (one box per link: real chord and depth, dorsal
     face orange, ventral face cream), ``head`` (red sphere), ``spine``, ``aero_force`` (per
     link at its centre, viz.FORCE_SCALE_M_PER_N) and ``velocity`` (of the centre of mass);
     the plots under ``plots/``."""
@@ -151,10 +161,16 @@ def log_state(rec, msg, trail, forces=True):
     del trail[:-TRAIL_POINTS]
     rec.log("world/head_trail", rr.LineStrips3D([trail], radii=0.03, colors=viz.TRAIL_RGB))
     if isinstance(trail, Trail):
-        ground = trail.ground(pts)
-        if ground != trail.logged:
-            trail.logged = ground
-            log_ground(rec, ground[1], ground[2], ground[0])
+        if trail.fixed_level_m is None:
+            ground = trail.ground(pts)
+            if ground != trail.logged:
+                trail.logged = ground
+                log_ground(rec, ground[1], ground[2], ground[0])
+        # where the glider is in the world view: a marker at its centre of mass (the chain
+        # itself is a few pixels there) and a drop line to the ground
+        rec.log("world/position", rr.Points3D([com], radii=0.12, colors=viz.HEAD_RGB))
+        rec.log("world/height", rr.LineStrips3D(
+            [[com, [com[0], com[1], trail.level_m]]], radii=0.02, colors=viz.HEAD_RGB))
     rec.log(FOLLOW_FRAME, rr.Transform3D(translation=com))
     verts, normals, tris, kinds = viz.link_mesh(pts, g["normal"])
     rec.log(f"{FOLLOW_FRAME}/body", rr.Mesh3D(
@@ -188,11 +204,12 @@ def log_states(rec, states, bp=None):
     from . import viz
 
     send_blueprint(rec, bp)
+    trail = []
     if states:
         allp = np.concatenate([viz.chain_points(m) for m in states])
-        log_ground(rec, allp[:, :2].min(0), allp[:, :2].max(0),
-                   viz.ground_level(float(allp[:, 2].min())), static=True)
-    trail = []
+        level = viz.ground_level(float(allp[:, 2].min()))
+        log_ground(rec, allp[:, :2].min(0), allp[:, :2].max(0), level, static=True)
+        trail = Trail(fixed_level_m=level)
     for msg in states:
         log_state(rec, msg, trail)
 
@@ -232,7 +249,7 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
     import tempfile
     import time
 
-    from .glide import stop_group
+    from .processes import die_with_parent, stop_group
 
     ports = {"--grpc-port": grpc_port, "--web-port": web_port}
     for opt, port in ports.items():
@@ -272,8 +289,9 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
             previous[sig] = signal.signal(sig, lambda signum, frame: stop.append(signum))
         from .rerun_env import analytics_off_env
 
-        proc = subprocess.Popen(cmd, env=analytics_off_env(),
-                                stdin=subprocess.DEVNULL, process_group=0)
+        # (its own group; killed by the kernel if replay itself is SIGKILLed)
+        proc = subprocess.Popen(cmd, env=analytics_off_env(), stdin=subprocess.DEVNULL,
+                                process_group=0, preexec_fn=die_with_parent())
         print(f"replay: {count} states; web viewer on http://{SERVE_BIND}:{web_port} "
               f"(gRPC {SERVE_BIND}:{grpc_port}); Ctrl-C to stop", flush=True)
         while not stop and proc.poll() is None:
