@@ -261,11 +261,23 @@ def test_two_robots_on_one_domain(tmp_path, launch):
     assert g1.leftovers() == [] and g2.leftovers() == []
 
 
-@pytest.mark.parametrize("case", ["mcap_name", "exists", "ros_args", "namespace", "domain"])
+@pytest.mark.parametrize("case", ["mcap_name", "exists", "rrd_exists", "logs_exist",
+                                  "rrd_symlink", "duration", "ros_args", "namespace", "domain"])
 def test_glide_refuses_bad_arguments_in_one_line(tmp_path, launch, case):
     (tmp_path / "taken").mkdir()
+    precious = tmp_path / "precious.txt"
+    precious.write_text("keep me")
+    (tmp_path / "r.rrd").write_text("an older replay")
+    (tmp_path / "l_logs").mkdir()
+    (tmp_path / "s.rrd").symlink_to(precious)
     args = {"mcap_name": ["--output", str(tmp_path / "x.mcap")],
             "exists": ["--output", str(tmp_path / "taken")],
+            # the .rrd and the logs folder are outputs too: not written over either
+            "rrd_exists": ["--output", str(tmp_path / "r")],
+            "logs_exist": ["--output", str(tmp_path / "l")],
+            # and never through a symbolic link, --overwrite or not
+            "rrd_symlink": ["--output", str(tmp_path / "s"), "--overwrite"],
+            "duration": ["--duration", "nan"],
             "ros_args": ["--ros-args", "-p", "n_links:=4"],
             "namespace": ["--namespace", "/1robot"],
             "domain": []}[case]
@@ -275,6 +287,27 @@ def test_glide_refuses_bad_arguments_in_one_line(tmp_path, launch, case):
     assert rc == 2, out
     assert_one_clean_line(out, "glide: error:")
     assert g.leftovers() == []
+    assert precious.read_text() == "keep me"
+    assert (tmp_path / "r.rrd").read_text() == "an older replay"
+
+
+def test_second_glide_on_a_busy_domain_is_refused(tmp_path, launch):
+    """Two glides on one domain and namespace would share one state topic: the second (or
+    whichever sees two publishers first) stops instead of reporting the other's glide."""
+    domain = new_domain()
+    g1 = launch("glide", "--duration", "1e5", "--no-rrd", "--output", str(tmp_path / "a"),
+                domain=domain)
+    try:
+        time.sleep(4.0)
+        g2 = launch("glide", "--duration", "3", "--no-rrd", "--output", str(tmp_path / "b"),
+                    domain=domain)
+        rc, out = g2.finish(timeout=120)
+        assert rc != 0 and "another simulator publishes /state" in out, out
+        assert g2.leftovers() == []
+    finally:
+        g1.proc.send_signal(signal.SIGTERM)
+        g1.finish(timeout=60)
+    assert g1.leftovers() == []
 
 
 # --- replay --serve: stopping it stops the rerun server and frees the ports ---------------

@@ -33,11 +33,12 @@ import subprocess
 import sys
 import time
 
+# (a child gets STOP_TIMEOUTS seconds to exit after SIGINT, then after SIGTERM)
+from .processes import STOP_TIMEOUTS, die_with_parent, stop_group
+
 CONTROLLERS = ("lqr", "torque_undulation", "kinematic_gait")
 #: Signals that stop glide (and everything it started).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-#: Seconds a child gets to exit after SIGINT, then after SIGTERM, before SIGKILL.
-STOP_TIMEOUTS = (10.0, 5.0)
 STATE_TOPIC = "state"  # relative: the namespace moves it (common.STATE_TOPIC)
 
 
@@ -88,81 +89,13 @@ class _Signals:
             raise Interrupted(self.first)
 
 
-def _proc_table():
-    """{pid: (state, ppid, pgid)} of the live processes (from /proc/<pid>/stat)."""
-    table = {}
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
-        try:
-            with open(f"/proc/{name}/stat") as fh:
-                fields = fh.read().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        table[int(name)] = (fields[0], int(fields[1]), int(fields[2]))
-    return table
-
-
-def group_members(pgid):
-    """Live (not zombie) processes of process group ``pgid``."""
-    return [pid for pid, (state, _, group) in _proc_table().items()
-            if group == pgid and state not in "ZX"]
-
-
-def stop_group(p, timeouts=STOP_TIMEOUTS, signal_count=lambda: 0):
-    """Stop ``p`` (a Popen that leads its own process group) and everything in its group:
-    SIGINT, then SIGTERM, then SIGKILL, waiting ``timeouts`` seconds after the first two (and
-    5 s after SIGKILL). When ``signal_count()`` grows (another Ctrl-C) the wait is cut short.
-    Returns p's exit code."""
-    for sig, timeout in zip((signal.SIGINT, signal.SIGTERM, signal.SIGKILL),
-                            tuple(timeouts) + (5.0,)):
-        if p.poll() is not None:
-            break
-        seen = signal_count()
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.pid, sig)
-        deadline = time.monotonic() + timeout
-        while p.poll() is None and time.monotonic() < deadline and signal_count() <= seen:
-            time.sleep(0.02)
-    if p.poll() is None:  # SIGKILLed and still not gone (uninterruptible sleep): wait
-        p.wait()
-    # Anything the child left in its group (a grandchild) goes too.
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        if not group_members(p.pid):
-            break
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(p.pid, sig)
-        deadline = time.monotonic() + 2.0
-        while group_members(p.pid) and time.monotonic() < deadline:
-            time.sleep(0.02)
-    return p.returncode
-
-
-def _die_with_parent():
-    """A preexec function: the child gets SIGTERM when glide's thread that spawned it dies
-    (prctl PR_SET_PDEATHSIG), so even a SIGKILLed glide leaves no node behind."""
-    try:
-        import ctypes
-
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-    parent = os.getpid()
-
-    def preexec():
-        prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-        if os.getppid() != parent:  # glide died before the prctl
-            os._exit(1)
-    return preexec
-
-
 class _Children:
     """The processes glide started, each the leader of its own process group."""
 
     def __init__(self, signals):
         self.signals = signals
         self.procs = []  # (name, Popen, log file)
-        self._preexec = _die_with_parent()
+        self._preexec = die_with_parent()
 
     def spawn(self, name, cmd, log_path, env):
         with self.signals.deferred():  # a signal now is raised once the child is registered
@@ -283,6 +216,18 @@ def _bag_paths(output, controller, n_links, overwrite):
     return bag, bag + "_logs"
 
 
+#: What the sim logs once it is ready (before its first state).
+_SIM_READY = "sim: n_links="
+
+
+def _log_text(path):
+    try:
+        with open(path, errors="replace") as fh:
+            return fh.read(1 << 16)
+    except OSError:
+        return ""
+
+
 def _ros2_run_cmd(package, exe, params, namespace):
     cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", package, exe, "--ros-args"]
     if namespace:
@@ -398,7 +343,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             executor = SingleThreadedExecutor(context=ctx)
             executor.add_node(node)
             state_topic = node.resolve_topic_name(STATE_TOPIC)
-            next_graph_check = 0.0
+            next_graph_check, sim_up, ours = 0.0, False, False
             # (a diverged or failed sim freezes: its time will not reach the duration)
             ended = {ChainState.STATUS_DIVERGED, ChainState.STATUS_FAILED}
             phase("the glide")
@@ -408,21 +353,25 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                 msg = last.get("msg")
                 if msg is not None:
                     summary["final_time_s"] = common.msg_to_time(msg.header.stamp)
-                if time.monotonic() >= next_graph_check:
+                if time.monotonic() >= next_graph_check or (msg is not None and not ours):
                     # Another simulator on this topic (a second glide on the domain without
-                    # its own namespace) would feed this monitor and the bag: refuse.
+                    # its own namespace) would feed this monitor and the bag: refuse. Until
+                    # our sim is up, a state on the topic is someone else's.
                     next_graph_check = time.monotonic() + 0.5
-                    if len(node.get_publishers_info_by_topic(state_topic)) > 1:
+                    publishers = len(node.get_publishers_info_by_topic(state_topic))
+                    sim_up = sim_up or _SIM_READY in _log_text(os.path.join(logdir, "sim.log"))
+                    if publishers > 1 or (msg is not None and not sim_up):
                         failure = (f"another simulator publishes {state_topic} on ROS domain "
                                    f"{domain}; give this glide its own --namespace or "
                                    f"--domain-id")
                         break
+                    ours = sim_up and publishers == 1
                 gone = children.failed()
                 if gone:
                     failure = (f"{gone[0]} exited with code {gone[1]} "
                                f"({_log_tail(os.path.join(logdir, gone[0] + '.log')) or 'no output'})")
                     break
-                if msg is not None and (summary["final_time_s"] >= duration - 1e-6
+                if msg is not None and ours and (summary["final_time_s"] >= duration - 1e-6
                                         or msg.status in ended):
                     ok = True
                     break

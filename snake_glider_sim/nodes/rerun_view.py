@@ -48,7 +48,7 @@ _SERVERS = []
 
 
 def _stop_servers():
-    from .glide import stop_group
+    from .processes import stop_group
 
     while _SERVERS:
         stop_group(_SERVERS.pop(), (5.0, 3.0))
@@ -202,7 +202,6 @@ class RerunViewNode(Node):
 
     def _new_recording(self, msg):
         import rerun as rr
-        import rerun.blueprint as rrb
 
         from . import replay
 
@@ -215,7 +214,7 @@ class RerunViewNode(Node):
             rec.connect_grpc(self.url)
         rec.send_recording_name(f"live {self.recordings}: n = {msg.n_links}, "
                                 f"from t = {common.msg_to_time(msg.header.stamp):.2f} s")
-        replay.send_blueprint(rec, replay.blueprint(rrb.TimePanel(play_state="following")))
+        replay.send_blueprint(rec)  # (a live stream: the viewer follows the newest data)
         self.rec, self.trail = rec, replay.Trail()
         self.get_logger().info(f"recording {self.recordings} (n_links {msg.n_links})")
 
