@@ -65,6 +65,7 @@ $(BENCH_STAMP): requirements-bench.txt $(STAMP)
 
 bench: $(BENCH_STAMP)
 	$(PY) benchmarks/bench_model.py
+	$(PY) benchmarks/bench_stack.py
 
 # The paper's six studies at full size into docs/reproduction (REPRODUCTION.md; ~9 minutes on
 # 2 cores, resumable).

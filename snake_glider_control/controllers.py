@@ -48,6 +48,7 @@ class ControllerNode(Node):
         self.refused = 0
         self._last_logged = {}
         self.model = None
+        self._decoder = None
         self._built = {}  # n -> (model, law, gait): a chain that changes n back is not rebuilt
         self.pub = self.create_publisher(JointCommand, common.COMMAND_TOPIC, 10)
         # Raw: the size is checked before rclpy builds Python lists of a huge message.
@@ -60,9 +61,23 @@ class ControllerNode(Node):
         if n not in self._built:
             model = ChainModel(n)
             self.build(model)  # sets self.law (effort laws) or self.gait (position law)
-            self._built[n] = (model, getattr(self, "law", None), getattr(self, "gait", None))
+            # Bytes in and out without message objects for states laid out as the simulator
+            # writes them (common.StateEncoder); anything else takes the general path.
+            decoder = common.StateEncoder(n, model.joint_names)
+            lay = decoder.layout
+            index = np.r_[np.arange(lay["head_position"].start, lay["head_position"].stop),
+                          np.arange(lay["euler"].start, lay["euler"].stop),
+                          np.arange(lay["head_velocity"].start, lay["head_velocity"].stop),
+                          np.arange(lay["angular_velocity"].start, lay["angular_velocity"].stop),
+                          np.arange(lay["shape_angle"].start, lay["shape_angle"].stop),
+                          np.arange(lay["shape_rate"].start, lay["shape_rate"].stop)]
+            encoder = common.CommandEncoder(model.joint_names,
+                                            self.mode == JointCommand.MODE_POSITION)
+            self._built[n] = (model, getattr(self, "law", None), getattr(self, "gait", None),
+                              decoder, index, encoder)
             self.get_logger().info(f"{self.get_name()}: ready for n_links={n}")
-        self.model, self.law, self.gait = self._built[n]
+        self.model, self.law, self.gait, self._decoder, self._state_index, self._encoder = \
+            self._built[n]
 
     #: Seconds between two log lines of one kind of refusal (a bad publisher at 100 Hz
     #: must not flood the log; each kind still shows up).
@@ -81,6 +96,9 @@ class ControllerNode(Node):
         if len(raw) > self.MAX_STATE_BYTES:
             return self._refuse("oversized", f"{len(raw)} bytes, larger than any state of at most "
                                 f"{common.MAX_LINKS} links ({self.MAX_STATE_BYTES} bytes)")
+        parsed = self._decoder.decode(raw) if self._decoder is not None else None
+        if parsed is not None:
+            return self._on_state_values(*parsed)
         from rclpy.serialization import deserialize_message
 
         try:
@@ -88,6 +106,27 @@ class ControllerNode(Node):
         except Exception as exc:  # (pybind11 raises plain RuntimeError / TypeError here)
             return self._refuse("malformed", f"cannot be deserialised ({type(exc).__name__})")
         return self._on_state(msg)
+
+    def _on_state_values(self, sec, nanosec, status, values):
+        """A state in the simulator's own layout for the current n (StateEncoder.decode):
+        the same law and checks as _on_state, without message objects."""
+        if status != ChainState.STATUS_RUNNING:
+            return
+        x = values[self._state_index]
+        if not np.all(np.isfinite(x)):
+            return self._refuse("state", "state contains NaN or infinite values")
+        arrays = self.values(sec + nanosec * 1e-9, x)
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            return self._refuse("law", "the law gives a non-finite command for this state")
+        self.pub.publish(self._encoder.encode(sec, nanosec, *arrays))
+
+    def fill(self, cmd, t, x):
+        """Set the command's value arrays from the law at (t, x)."""
+        arrays = [a.tolist() for a in self.values(t, x)]
+        if self.mode == JointCommand.MODE_EFFORT:
+            cmd.effort = arrays[0]
+        else:
+            cmd.position, cmd.velocity, cmd.acceleration = arrays
 
     def _on_state(self, msg):
         if msg.status != ChainState.STATUS_RUNNING:
@@ -135,9 +174,9 @@ class LQRNode(ControllerNode):
     def build(self, model):
         self.law = lqr_controller(model)
 
-    def fill(self, cmd, t, x):
-        tau = self.law(t, x)
-        cmd.effort = [float(v) for v in tau]
+    def values(self, t, x):
+        """(joint torques, N m,) of the law at (t, x)."""
+        return (np.asarray(self.law(t, x), dtype=float),)
 
 
 class TorqueUndulationNode(LQRNode):
@@ -177,12 +216,11 @@ class KinematicGaitNode(ControllerNode):
             float(self.get_parameter("amplitude_rad").value),
             bool(self.get_parameter("link1_in_wave").value))
 
-    def fill(self, cmd, t, x):
+    def values(self, t, x):
+        """Joint angles, rates and accelerations (rad, rad/s, rad/s^2) of eq. (7) at t."""
         th, thd, thdd = self.gait(t)
         L = self.model.joint_matrix
-        cmd.position = (L @ th).tolist()
-        cmd.velocity = (L @ thd).tolist()
-        cmd.acceleration = (L @ thdd).tolist()
+        return L @ th, L @ thd, L @ thdd
 
 
 def lqr_main(argv=None):

@@ -94,6 +94,44 @@ def test_compiled_rk4_period_stops_at_a_non_finite_state():
     assert done == 0 and np.array_equal(got, x0)
 
 
+@pytest.mark.parametrize("n", [2, 3, 20])
+@pytest.mark.parametrize("aero", [True, False])
+def test_compiled_outputs_equal_reference_telemetry(n, aero):
+    """The one-call message contents (fast.outputs) are the reference telemetry's numbers,
+    and fast.prescribed_torque the reference inverse dynamics."""
+    model = ChainModel(n, aerodynamics=aero)
+    ref = ChainModel(n, aerodynamics=aero, backend="reference")
+    layout = fast.output_layout(n)
+    rng = np.random.default_rng(7 + n)
+    states = [random_state(model, rng) for _ in range(20)]
+    states.append(model.make_state(velocity=(0.0, 0.0, -3.0)))  # flat fall: x' = body x
+    for x in states:
+        tau = rng.normal(0, 1e-3, n - 1)
+        out = np.empty(layout["aero_force"].stop)
+        assert fast.outputs(model._plant, x, tau, out)
+        tel = ref.telemetry(x)
+        expected = {
+            "head_position": x[0:3], "orientation": tel.quaternion, "euler": x[3:6],
+            "roll_pitch_yaw": np.radians(tel.roll_pitch_yaw_deg), "head_velocity": x[6:9],
+            "angular_velocity": x[9:12], "com_velocity": tel.com_velocity,
+            "shape_angle": x[ref.slices["theta"]], "shape_rate": x[ref.slices["theta_dot"]],
+            "joint_position": tel.joint_position, "joint_velocity": tel.joint_velocity,
+            "joint_effort": tau, "link_points": tel.link_points.ravel(),
+            "angle_of_attack": np.radians(tel.angle_of_attack_deg),
+            "sweep": np.radians(tel.sweep_deg), "aero_force": tel.aero_force.ravel()}
+        for name, want in expected.items():
+            got = out[layout[name]]
+            scale = max(1.0, np.abs(want).max())
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-9 * scale), name
+        thdd = rng.normal(0, 5, n - 1)
+        want = ref.prescribed_torque(x, thdd)
+        got = fast.prescribed_torque(model._plant, x, thdd)
+        assert np.allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+    bad = states[0].copy()
+    bad[6] = np.inf
+    assert not fast.outputs(model._plant, bad, np.zeros(n - 1), out)
+
+
 def test_tableau_is_scipys_rk45():
     assert np.allclose(fast._C, RK45.C, rtol=0, atol=1e-16)
     assert np.allclose(fast._A, RK45.A[:, :5], rtol=0, atol=1e-15)

@@ -192,3 +192,255 @@ def run_node(node_factory, argv=None):
         return 2
     spin_until_shutdown(node)
     return 0
+
+
+# ---------------------------------------------------------------------------- serialised states
+# The simulator publishes its messages as bytes built here (rclpy's publish of bytes sends
+# them as they are): a template per chain (everything that does not change from one period to
+# the next: frame id, joint names, array lengths) and, per period, one scatter of the numbers
+# into it. The bytes are those rclpy.serialization.serialize_message gives for the same
+# message (tested): XCDR1 little-endian (encapsulation 00 01 00 00), each primitive aligned to
+# its size counted from the end of the 4-byte encapsulation header.
+class _CdrWriter:
+    def __init__(self):
+        self.b = bytearray(b"\x00\x01\x00\x00")
+        self.padding = []  # byte ranges of alignment padding (other writers leave garbage)
+
+    def align(self, k):
+        pad = (-(len(self.b) - 4)) % k
+        if pad:
+            self.padding.append((len(self.b), len(self.b) + pad))
+        self.b += bytes(pad)
+
+    def mask(self, *variable):
+        """Boolean array over the bytes: True where a message of this template must have the
+        template's byte (not padding, not the ``variable`` (start, stop) ranges)."""
+        m = np.ones(len(self.b), bool)
+        for a, b in self.padding + list(variable):
+            m[a:b] = False
+        return m
+
+    def put(self, fmt, value):
+        import struct
+
+        size = struct.calcsize(fmt)
+        self.align(size)
+        at = len(self.b)
+        self.b += struct.pack("<" + fmt, value)
+        return at
+
+    def string(self, s):
+        data = s.encode("utf-8")
+        self.put("I", len(data) + 1)
+        self.b += data + b"\0"
+
+    def f64(self, count, sequence):
+        """``count`` float64 slots (a sequence gets its uint32 length first; an empty one has
+        no alignment after it); the offset of the first slot."""
+        if sequence:
+            self.put("I", count)
+        if count:
+            self.align(8)
+        at = len(self.b)
+        self.b += bytes(8 * count)
+        return at
+
+
+def _stamp_parts(t_s):
+    """(sec, nanosec) of a sim time, as time_to_msg."""
+    sec = int(np.floor(t_s))
+    nanosec = int(round((t_s - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return sec, nanosec
+
+
+class StateEncoder:
+    """Serialised snake_glider_msgs/ChainState, sensor_msgs/JointState and rosgraph_msgs/Clock
+    of a chain of ``n_links`` links from the vector of :func:`model.fast.outputs` (layout
+    :func:`model.fast.output_layout`): no Python message object, no per-field loop."""
+
+    FRAME_ID = "world"
+
+    def __init__(self, n_links, joint_names):
+        from snake_glider_sim.model.fast import output_layout
+
+        self.layout = output_layout(n_links)
+        nj = n_links - 1
+        w = _CdrWriter()
+        self._sec = w.put("i", 0)
+        self._nsec = w.put("I", 0)
+        w.string(self.FRAME_ID)
+        self._status = w.put("B", 0)
+        self._step = w.put("Q", 0)
+        w.put("I", n_links)
+        w.put("I", len(joint_names))
+        for name in joint_names:
+            w.string(name)
+        # Every number after the names sits in an 8-byte slot (a sequence's uint32 length and
+        # its padding take one slot): the numbers go in as one float64 view of the tail.
+        fields = (("head_position", 3, False), ("orientation", 4, False), ("euler", 3, False),
+                  ("roll_pitch_yaw", 3, False), ("head_velocity", 3, False),
+                  ("angular_velocity", 3, False), ("com_velocity", 3, False),
+                  ("shape_angle", nj, True), ("shape_rate", nj, True),
+                  ("joint_position", nj, True), ("joint_velocity", nj, True),
+                  ("joint_effort", nj, True), ("link_points", 3 * (n_links + 1), True),
+                  ("angle_of_attack", n_links, True), ("sweep", n_links, True),
+                  ("aero_force", 3 * n_links, True))
+        slots = []
+        tail = None
+        for name, count, seq in fields:
+            count_here = count // 3 if name in ("link_points", "aero_force") else count
+            if seq:
+                w.put("I", count_here)
+            w.align(8)
+            at = len(w.b)
+            w.b += bytes(8 * count)
+            tail = at if tail is None else tail
+            slots.append(np.arange(count) + (at - tail) // 8)
+        self._tail = tail
+        self._slots = np.concatenate(slots)
+        self._template = bytes(w.b)
+        # What decode() compares: everything but padding, stamp, status, step and numbers.
+        self._mask = w.mask((self._sec, self._nsec + 4), (self._status, self._status + 1),
+                            (self._step, self._step + 8))
+        self._mask[tail:] = False
+        tail_slots = np.zeros((len(w.b) - tail) // 8, bool)
+        tail_slots[self._slots] = True
+        for k in np.flatnonzero(~tail_slots):  # sequence lengths: the 4 bytes of the count
+            self._mask[tail + 8 * k:tail + 8 * k + 4] = True
+        self._template_arr = np.frombuffer(self._template, np.uint8)
+        # JointState: header, name[], position[], velocity[], effort[].
+        j = _CdrWriter()
+        self._js_sec = j.put("i", 0)
+        self._js_nsec = j.put("I", 0)
+        j.string(self.FRAME_ID)
+        j.put("I", len(joint_names))
+        for name in joint_names:
+            j.string(name)
+        js_slots = [j.f64(nj, True) for _ in range(3)]
+        self._js_template = bytes(j.b)
+        self._js_tail = js_slots[0]
+        self._js_slots = np.concatenate([np.arange(nj) + (at - js_slots[0]) // 8
+                                         for at in js_slots])
+        lay = self.layout
+        self._js_values = np.r_[np.arange(lay["joint_position"].start, lay["joint_position"].stop),
+                                np.arange(lay["joint_velocity"].start, lay["joint_velocity"].stop),
+                                np.arange(lay["joint_effort"].start, lay["joint_effort"].stop)]
+
+    def decode(self, raw):
+        """(sec, nanosec, status, values) of a serialised ChainState that has exactly this
+        template's layout (this n_links, these joint names and frame id, these array lengths),
+        else None (decode it the general way). ``values``: a fresh array, layout as encode's."""
+        import struct
+
+        if len(raw) != len(self._template):
+            return None
+        arr = np.frombuffer(raw, np.uint8)
+        if not np.array_equal(arr[self._mask], self._template_arr[self._mask]):
+            return None
+        sec, nsec = struct.unpack_from("<iI", raw, self._sec)
+        status = raw[self._status]
+        values = np.frombuffer(raw, "<f8", offset=self._tail)[self._slots]
+        return sec, nsec, status, values
+
+    def encode(self, t_s, status, step, values):
+        """(state bytes, joint_states bytes, clock bytes) for sim time ``t_s`` (s)."""
+        import struct
+
+        sec, nsec = _stamp_parts(t_s)
+        buf = bytearray(self._template)
+        struct.pack_into("<iI", buf, self._sec, sec, nsec)
+        struct.pack_into("<B", buf, self._status, status)
+        struct.pack_into("<Q", buf, self._step, step)
+        np.frombuffer(buf, "<f8", offset=self._tail)[self._slots] = values
+        js = bytearray(self._js_template)
+        struct.pack_into("<iI", js, self._js_sec, sec, nsec)
+        np.frombuffer(js, "<f8", offset=self._js_tail)[self._js_slots] = values[self._js_values]
+        clock = struct.pack("<4siI", b"\x00\x01\x00\x00", sec, nsec)
+        return bytes(buf), bytes(js), clock
+
+
+class PeriodTiming:
+    """Where the wall time of the simulator's periods goes: sums per phase (integrate: the
+    RK4 call; build: message numbers and bytes; publish: the three publishes; command:
+    deserialising and checking commands) and a histogram of the wall period between two
+    consecutive steps (1 us bins up to 1 s), for its percentiles. Fixed memory."""
+
+    PHASES = ("integrate", "build", "publish", "command")
+    BIN_S = 1e-6
+    BINS = 1_000_000
+
+    def __init__(self):
+        self.sums = dict.fromkeys(self.PHASES, 0.0)
+        self.periods = 0
+        self.total_s = 0.0
+        self._last = None
+        self._hist = None
+
+    def add(self, phase, seconds):
+        self.sums[phase] += seconds
+
+    def period(self, now_s):
+        """A step ended at perf_counter time ``now_s``."""
+        if self._last is not None:
+            dt = now_s - self._last
+            if self._hist is None:
+                self._hist = np.zeros(self.BINS + 1, np.int64)
+            self._hist[min(int(dt / self.BIN_S), self.BINS)] += 1
+            self.total_s += dt
+            self.periods += 1
+        self._last = now_s
+
+    def percentile_us(self, q):
+        if self._hist is None:
+            return float("nan")
+        c = np.cumsum(self._hist)
+        return float(np.searchsorted(c, q / 100.0 * c[-1])) * self.BIN_S * 1e6
+
+    def summary(self):
+        """One line: mean microseconds per period of each phase, the rest (waiting for the
+        command, the executor, other processes on the cores), and the period percentiles."""
+        n = max(self.periods, 1)
+        parts = {k: v / n * 1e6 for k, v in self.sums.items()}
+        mean = self.total_s / n * 1e6
+        rest = mean - sum(parts.values())
+        return (f"timing over {self.periods} periods, mean us per period: "
+                + ", ".join(f"{k} {v:.1f}" for k, v in parts.items())
+                + f", rest {rest:.1f} (waiting, executor); period mean {mean:.1f} us, "
+                  f"p50 {self.percentile_us(50):.0f} us, p99 {self.percentile_us(99):.0f} us, "
+                  f"max {self.percentile_us(100):.0f} us")
+
+
+class CommandEncoder:
+    """Serialised snake_glider_msgs/JointCommand for fixed joint names and mode: effort mode
+    carries ``effort`` (n_j values, the others empty), position mode ``position``,
+    ``velocity`` and ``acceleration`` (effort empty). Empty frame id, as a fresh message."""
+
+    def __init__(self, joint_names, position_mode):
+        self.position_mode = bool(position_mode)
+        nj = len(joint_names)
+        w = _CdrWriter()
+        self._sec = w.put("i", 0)
+        w.put("I", 0)
+        w.string("")
+        w.put("B", 1 if position_mode else 0)
+        w.put("I", nj)
+        for name in joint_names:
+            w.string(name)
+        counts = (0, nj, nj, nj) if position_mode else (nj, 0, 0, 0)
+        offsets = [w.f64(c, True) for c in counts]
+        self._offsets = [o for o, c in zip(offsets, counts) if c]
+        self._nj = nj
+        self._template = bytes(w.b)
+
+    def encode(self, sec, nanosec, *arrays):
+        """Bytes for a stamp (sec, nanosec) and the value arrays (effort; or position,
+        velocity, acceleration), each of n_j float64."""
+        import struct
+
+        buf = bytearray(self._template)
+        struct.pack_into("<iI", buf, self._sec, sec, nanosec)
+        for at, values in zip(self._offsets, arrays):
+            np.frombuffer(buf, "<f8", count=self._nj, offset=at)[:] = values
+        return bytes(buf)

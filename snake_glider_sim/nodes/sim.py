@@ -1,7 +1,11 @@
 """The simulator node: ``ros2 run snake_glider_sim sim``.
 
 Each timer tick advances the model by one publish period (``1 / rate_hz`` of sim time, in
-fixed RK4 steps of ``step_dt`` s) and publishes the state. Like turtlesim it knows nothing
+fixed RK4 steps of ``step_dt`` s, one compiled call per period) and publishes the state. In
+lockstep as fast as possible (``lockstep`` with ``real_time_factor`` 0) the step is taken on
+the arrival of the command for the current state instead (no timer polled meanwhile; a slow
+timer keeps the watchdog, the repeats while waiting and the frozen states). Messages are
+published as bytes built without Python message objects (common.StateEncoder). Like turtlesim it knows nothing
 of who commands it: commands arrive on ``joint_command`` and are held (zero-order hold)
 until the next one or until the watchdog fires.
 
@@ -26,7 +30,6 @@ import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rcl_interfaces.msg import SetParametersResult  # noqa: E402
 
-from geometry_msgs.msg import Point, Vector3  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -35,8 +38,9 @@ from snake_glider_msgs.srv import Reset, Step  # noqa: E402
 
 from snake_glider_sim.model import (ChainModel, ModelInputError, Parameters,  # noqa: E402
                                     TravellingWaveGait, initial_state)
+from snake_glider_sim.model import fast  # noqa: E402
 from snake_glider_sim.model.simulate import (DIVERGENCE_ANGLE_DEG,  # noqa: E402
-                                             passive_initial_state, rk4_step)
+                                             passive_initial_state, rk4_period)
 
 @dataclass(frozen=True)
 class Spec:
@@ -64,6 +68,11 @@ NEXT_RESET = "next reset"
 WALL_PERIOD_RANGE_S = (1e-6, 3600.0)
 #: Most RK4 steps per publish period (1/rate_hz / step_dt): one timer tick must stay short.
 MAX_SUBSTEPS = 10000
+#: Wall period of the housekeeping timer in lockstep as fast as possible (the steps themselves
+#: follow the commands): watchdog, repeats while waiting, frozen states of a stopped chain, s.
+LOCKSTEP_POLL_S = 1e-3
+#: History depth of the state, joint_states and /clock publishers (messages).
+STATE_DEPTH = 1000
 #: Most publish periods one call of the step service may advance (each takes up to ~20 ms of
 #: wall time at MAX_LINKS; all other callbacks wait meanwhile). Call again for more.
 MAX_STEP_PERIODS = 1000
@@ -197,10 +206,14 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(
             common.guarded(self, self._on_set_parameters, parameters=True))
 
-        self.state_pub = self.create_publisher(ChainState, common.STATE_TOPIC, 10)
-        self.joint_pub = self.create_publisher(JointState, common.JOINT_STATES_TOPIC, 10)
+        # Reliable, KEEP_LAST STATE_DEPTH: as fast as possible without lockstep nothing paces
+        # the sim but the subscribers; a deep writer history lets a recorder that falls behind
+        # for a while (its own queue is 1000 deep) catch up instead of losing states.
+        self.state_pub = self.create_publisher(ChainState, common.STATE_TOPIC, STATE_DEPTH)
+        self.joint_pub = self.create_publisher(JointState, common.JOINT_STATES_TOPIC,
+                                               STATE_DEPTH)
         # One /clock per domain: a second simulator must not publish it (two clocks jump).
-        self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, 10)
+        self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, STATE_DEPTH)
                           if self.cfg["publish_clock"] else None)
         # Raw (serialized) commands: the size is checked before rclpy builds Python lists
         # of a possibly enormous message (see _on_raw_command). Depth 1: the command is held
@@ -229,8 +242,10 @@ class SimNode(Node):
         self.paused = False
         self.published = 0
         self._last_publish_wall = -math.inf
+        self.timing = common.PeriodTiming()
         self.finished = False
         self.reset_simulation(self.cfg["n_links"], self.cfg["initial_condition"])
+        self._load_kernels()
         self._timer = None
         self._start_timer()
         self.get_logger().info(
@@ -238,6 +253,17 @@ class SimNode(Node):
             f"step {self.cfg['step_dt'] * 1e3:g} ms, mode {self.cfg['command_mode']}, "
             f"real-time factor {self.cfg['real_time_factor']:g}"
             f"{', lockstep' if self.cfg['lockstep'] else ''}")
+
+    def _load_kernels(self):
+        """Load the compiled kernels of a period (integration, message numbers) now, from
+        Numba's disk cache (~0.1 s each on first call), not in the first periods."""
+        m = self.model
+        zero = np.zeros(m.n_joints)
+        rk4_period(m, self.x, 1e-4, 1, tau=zero)
+        s = m.slices
+        rk4_period(m, self.x, 1e-4, 1, shape=(self.x[s["theta"]], self.x[s["theta_dot"]], zero))
+        fast.prescribed_torque(m._plant, self.x, zero)
+        self._outputs(self.x)
 
     # ------------------------------------------------------------------ configuration
     def _open_rerun(self, path):
@@ -303,6 +329,11 @@ class SimNode(Node):
         period = 1.0 / self.cfg["rate_hz"]
         rtf = self.cfg["real_time_factor"]
         wall = period / rtf if rtf > 0 else 0.0  # (validate bounds it: 1e-6 s .. 1 h)
+        # Lockstep as fast as possible: a step follows each command (_on_raw_command); the
+        # timer only keeps house.
+        self._step_on_command = self.cfg["lockstep"] and rtf == 0
+        if self._step_on_command:
+            wall = LOCKSTEP_POLL_S
         self._timer = self.create_timer(max(wall, 1e-5), common.guarded(self, self._on_timer))
 
     # ------------------------------------------------------------------ simulation state
@@ -346,6 +377,8 @@ class SimNode(Node):
         # has too many names or values and is refused unread.
         self.max_command_bytes = 1024 + n_j * (16 + max(map(len, model.joint_names))) \
             + 4 * (16 + 8 * n_j)
+        self.encoder = common.StateEncoder(model.n, model.joint_names)
+        self._out = np.empty(self.encoder.layout["aero_force"].stop)
 
     # ------------------------------------------------------------------ commands
     #: Kinds of refused (or clamped) commands, counted on the diagnostics topic.
@@ -370,11 +403,15 @@ class SimNode(Node):
                                 "bytes): too many joint names or values")
         from rclpy.serialization import deserialize_message
 
+        t0 = time.perf_counter()
         try:
             msg = deserialize_message(raw, JointCommand)
         except Exception as exc:  # (pybind11 raises plain RuntimeError / TypeError here)
             return self._refuse("malformed", f"cannot be deserialised ({type(exc).__name__})")
-        return self._on_command(msg)
+        self._on_command(msg)
+        self.timing.add("command", time.perf_counter() - t0)
+        if self._step_on_command and self._may_step():
+            self.step_and_publish()
 
     def _on_command(self, msg):
         n_j = self.model.n_joints
@@ -491,16 +528,40 @@ class SimNode(Node):
                 self.t = self._next_time(1.0 / self.cfg["rate_hz"])  # clock on, state frozen
             self.publish()
             return
-        waiting = (self.cfg["wait_for_command"] and self.last_command_wall is None) or \
-            (self.cfg["lockstep"] and self.last_command_stamp < self.t - 1e-9)
-        if waiting:
+        if self._waiting():
             # A glider left alone topples: hold the state until a controller answers, and
             # repeat it (at most every 0.2 s) so that a newly started controller sees it.
             if time.monotonic() - self._last_publish_wall > 0.2:
                 self.publish()
             return
+        if self._step_on_command:
+            return  # (the step follows the command: _on_raw_command)
+        self.step_and_publish()
+
+    def _waiting(self):
+        """No step yet: no first command (wait_for_command) or, in lockstep, none for the
+        current state."""
+        return (self.cfg["wait_for_command"] and self.last_command_wall is None) or \
+            (self.cfg["lockstep"] and self.last_command_stamp < self.t - 1e-9)
+
+    def _may_step(self):
+        """A command just arrived in lockstep: may the chain advance now? (What the timer
+        checks before a step, with the watchdog and frozen states left to the timer.)"""
+        if self.state_pub.get_subscription_count() < self.cfg["min_subscribers"]:
+            return False
+        end = self.cfg["end_time_s"]
+        if end > 0 and self.t >= end - 1e-9:
+            return False
+        return not (self.paused or self.status != ChainState.STATUS_RUNNING or self._waiting())
+
+    def step_and_publish(self):
+        """One publish period and its state; the wall period between two of them is counted
+        in the timing (common.PeriodTiming)."""
+        t0 = time.perf_counter()
         self.advance(1)
+        self.timing.add("integrate", time.perf_counter() - t0)
         self.publish()
+        self.timing.period(time.perf_counter())
 
     def _next_time(self, period):
         """t + period on the grid of periods (repeated addition would drift: 600000 additions
@@ -516,20 +577,20 @@ class SimNode(Node):
         m, s = self.model, self.model.slices
         limit = math.radians(self.cfg["divergence_deg"])
         for _ in range(periods):
-            x = self.x
-            for _ in range(n_sub):
-                if self.cfg["command_mode"] == "effort":
-                    x = rk4_step(m, x, dt, tau=self.effort)
-                else:
-                    th, thd, thdd = self.shape_cmd
-                    x = rk4_step(m, x, dt, shape=(th, thd, thdd))
-                    self.shape_cmd = (x[s["theta"]].copy(), x[s["theta_dot"]].copy(), thdd)
-                if not np.all(np.isfinite(x)):
-                    self.status = ChainState.STATUS_FAILED
-                    self.get_logger().error(f"integration failed at t = {self.t:.3f} s "
-                                            "(non-finite state); state frozen")
-                    self._failure_logged = True
-                    return True
+            # One compiled call per period: n_sub RK4 steps, the command held (zero-order).
+            if self.cfg["command_mode"] == "effort":
+                x, done = rk4_period(m, self.x, dt, n_sub, tau=self.effort)
+            else:
+                x, done = rk4_period(m, self.x, dt, n_sub, shape=self.shape_cmd)
+                if done == n_sub:
+                    self.shape_cmd = (x[s["theta"]].copy(), x[s["theta_dot"]].copy(),
+                                      self.shape_cmd[2])
+            if done < n_sub:
+                self.status = ChainState.STATUS_FAILED
+                self.get_logger().error(f"integration failed at t = {self.t:.3f} s "
+                                        "(non-finite state); state frozen")
+                self._failure_logged = True
+                return True
             self.x = x
             self.t = self._next_time(period)
             self.steps += 1
@@ -544,56 +605,41 @@ class SimNode(Node):
                 return True
         return False
 
-    def _state_message(self, x):
-        """The ChainState for state ``x`` at the current time, or None if any number in it
-        would be non-finite (or its telemetry cannot be computed)."""
+    def _outputs(self, x):
+        """The numbers of the state message for ``x`` (fast.outputs, one compiled call), or
+        None if any of them would be non-finite."""
         m = self.model
         try:
-            tel = m.telemetry(x)
-            effort = self.effort if self.cfg["command_mode"] == "effort" \
-                else m.prescribed_torque(x, self.shape_cmd[2])
-        except (ModelInputError, ValueError, FloatingPointError, ZeroDivisionError):
+            effort = self.effort if self.cfg["command_mode"] == "effort" else \
+                fast.prescribed_torque(m._plant, np.ascontiguousarray(x, dtype=np.float64),
+                                       np.ascontiguousarray(self.shape_cmd[2], dtype=np.float64))
+            ok = fast.outputs(m._plant, np.ascontiguousarray(x, dtype=np.float64),
+                              np.ascontiguousarray(effort, dtype=np.float64), self._out)
+        except (ValueError, FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError):
             return None
-        numbers = [x, tel.quaternion, tel.roll_pitch_yaw_deg, tel.com_velocity,
-                   tel.joint_position, tel.joint_velocity, effort, tel.link_points,
-                   tel.angle_of_attack_deg, tel.sweep_deg, tel.aero_force]
-        if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in numbers):
+        return self._out if ok else None
+
+    def _state_message(self, x):
+        """The ChainState for state ``x`` at the current time (a message object, for callers
+        that want one: the published bytes are built by publish()), or None if any number in
+        it would be non-finite."""
+        from rclpy.serialization import deserialize_message
+
+        values = self._outputs(x)
+        if values is None:
             return None
-        s = m.slices
-        msg = ChainState()
-        msg.header.stamp = common.time_to_msg(self.t)
-        msg.header.frame_id = "world"
-        msg.status = ChainState.STATUS_PAUSED if (self.paused and self.status ==
-                                                  ChainState.STATUS_RUNNING) else self.status
-        msg.step = self.steps
-        msg.n_links = m.n
-        msg.joint_names = list(m.joint_names)
-        msg.head_position = Point(x=x[0], y=x[1], z=x[2])
-        qx, qy, qz, qw = tel.quaternion
-        msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = \
-            float(qx), float(qy), float(qz), float(qw)
-        msg.euler = [float(v) for v in x[s["euler"]]]
-        msg.roll_pitch_yaw = [float(v) for v in np.radians(tel.roll_pitch_yaw_deg)]
-        msg.head_velocity = Vector3(x=x[6], y=x[7], z=x[8])
-        msg.angular_velocity = Vector3(x=x[9], y=x[10], z=x[11])
-        cv = tel.com_velocity
-        msg.com_velocity = Vector3(x=float(cv[0]), y=float(cv[1]), z=float(cv[2]))
-        msg.shape_angle = x[s["theta"]].tolist()
-        msg.shape_rate = x[s["theta_dot"]].tolist()
-        msg.joint_position = tel.joint_position.tolist()
-        msg.joint_velocity = tel.joint_velocity.tolist()
-        msg.joint_effort = [float(v) for v in effort]
-        msg.link_points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-                           for p in tel.link_points]
-        msg.angle_of_attack = np.radians(tel.angle_of_attack_deg).tolist()
-        msg.sweep = np.radians(tel.sweep_deg).tolist()
-        msg.aero_force = [Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
-                          for f in tel.aero_force]
-        return msg
+        state, _, _ = self.encoder.encode(self.t, self._status_now(), self.steps, values)
+        return deserialize_message(state, ChainState)
+
+    def _status_now(self):
+        return ChainState.STATUS_PAUSED if (self.paused and self.status ==
+                                            ChainState.STATUS_RUNNING) else self.status
 
     def publish(self):
-        msg = self._state_message(self.x)
-        if msg is None:
+        t0 = time.perf_counter()
+        values = self._outputs(self.x)
+        status = self._status_now()
+        if values is None:
             # The README promises that no non-finite number is ever published: freeze at the
             # last state that gave a finite message and report FAILED.
             self.status = ChainState.STATUS_FAILED
@@ -602,34 +648,38 @@ class SimNode(Node):
                 self.get_logger().error(f"state at t = {self.t:.3f} s has a non-finite value: "
                                         "status FAILED, last finite state frozen until reset")
             self.x = self._good_x
-            msg = self._state_message(self.x)
-            if msg is None:
+            values = self._outputs(self.x)
+            if values is None:
                 return  # (cannot happen for a checked initial state; never publish NaN)
-            msg.status = ChainState.STATUS_FAILED
+            status = ChainState.STATUS_FAILED
         self._good_x = self.x
-        stamp = msg.header.stamp
+        state, joints, clock = self.encoder.encode(self.t, status, self.steps, values)
+        t1 = time.perf_counter()
         # /clock first: a use_sim_time recorder then stamps this state with its own time.
         if self.clock_pub is not None:
-            self.clock_pub.publish(Clock(clock=stamp))
-        self.state_pub.publish(msg)
+            self.clock_pub.publish(clock)
+        self.state_pub.publish(state)
         if self._rerun is not None:
+            from rclpy.serialization import deserialize_message
+
             from .replay import log_state
 
-            log_state(self._rerun, msg, self._rerun_trail)
+            log_state(self._rerun, deserialize_message(state, ChainState), self._rerun_trail)
         self.published += 1
         self._last_publish_wall = time.monotonic()
-        js = JointState()
-        js.header = msg.header
-        js.name = msg.joint_names
-        js.position = msg.joint_position
-        js.velocity = msg.joint_velocity
-        js.effort = msg.joint_effort
-        self.joint_pub.publish(js)
+        self.joint_pub.publish(joints)
+        if self.published == 1:
+            # (wall-clock stamped by the logger: the benchmark's time to the first state)
+            self.get_logger().info("first state published")
+        t2 = time.perf_counter()
+        self.timing.add("build", t1 - t0)
+        self.timing.add("publish", t2 - t1)
 
     def close(self):
         """Called on shutdown: say how much was published (the recorder tests compare)."""
         print(f"sim: published {self.published} state messages, last t = {self.t:.3f} s",
               flush=True)
+        print(f"sim: {self.timing.summary()}", flush=True)
         if self._rerun is not None:
             self._rerun.flush()
             self._rerun.disconnect()

@@ -1,0 +1,361 @@
+"""Stack benchmark: the ROS 2 stack against the speed of its physics. Not a test: prints.
+
+    make bench        (runs bench_model.py, then this)
+    .venv/bin/python benchmarks/bench_stack.py [--quick]
+
+Prints, in one run on this machine, side by side:
+  * lockstep (as fast as possible) real-time factor (RTF: sim seconds per wall second) of
+    ``glide`` for n = 3 (LQR) and n = 20 (kinematic gait), recorder on, and the same stack
+    (sim + controller) with the recorder off; measured by the simulator over its periods
+    (between consecutive steps, start-up excluded), and glide's total wall time;
+  * the library alone on the same trajectory: the compiled Dormand-Prince integrator
+    (simulate), and the simulator's own fixed-step integration (rk4_period, 100 Hz, 1 ms RK4
+    steps) called from a Python loop: the RTF the node's physics would allow;
+  * a bare rclpy round trip between two processes (a state-sized message there and back,
+    raw bytes, the executor the nodes use): the floor of one lockstep period;
+  * the breakdown of the simulator's period (integrate, build the message numbers and bytes,
+    publish, deserialise and check the command, and the rest: waiting for the command while
+    the controller and the recorder run, and the executor);
+  * real-time mode (real_time_factor 1) at 1 kHz for n = 3 with LQR flying the chain and the
+    recorder on: states per wall second, lost states (MCAP count and step gaps), period jitter
+    p50 / p99;
+  * time from glide's start to the first state.
+"""
+import argparse
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, REPO)
+OUT = os.path.join(REPO, "build", "bench_stack")
+TIMING = re.compile(r"timing over (\d+) periods, mean us per period: integrate ([\d.]+), "
+                    r"build ([\d.]+), publish ([\d.]+), command ([\d.]+), rest ([-\d.]+) .*?"
+                    r"period mean ([\d.]+) us, p50 (\d+) us, p99 (\d+) us, max (\d+) us")
+
+
+def env_for(domain):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTDDS_DEFAULT_PROFILES_FILE=os.path.join(REPO, "snake_glider_sim", "data",
+                                                          "fastdds_localhost.xml"),
+               ROS_LOG_DIR=os.path.join(REPO, "build", "ros_log"), RERUN_ANALYTICS="0", CI="1")
+    return env
+
+
+def launch(package, exe, params, log, domain):
+    cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", package, exe,
+           "--ros-args"] + sum((["-p", f"{k}:={v}"] for k, v in params.items()), [])
+    return subprocess.Popen(cmd, env=env_for(domain), cwd=REPO, stdout=open(log, "w"),
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def stop_all(procs):
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def wait_for(path, text, timeout):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if text in open(path, errors="replace").read():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def timing_of(log_text):
+    m = TIMING.findall(log_text)
+    if not m:
+        return None
+    v = [float(a) for a in m[-1]]
+    return dict(periods=int(v[0]), integrate=v[1], build=v[2], publish=v[3], command=v[4],
+                rest=v[5], period=v[6], p50=v[7], p99=v[8], max=v[9])
+
+
+def first_state_wall(log_text):
+    """Epoch seconds of the sim's 'first state published' log line."""
+    m = re.search(r"\[INFO\] \[(\d+\.\d+)\] \[[^\]]*sim\]: first state published", log_text)
+    return float(m.group(1)) if m else None
+
+
+# ---------------------------------------------------------------------------- runs
+CASES = {  # name: (controller, n_links, sim seconds, sim params)
+    "n3_lqr": ("lqr", 3, 20.0, {}),
+    "n20_gait": ("kinematic_gait", 20, 10.0, {"n_links": 20, "command_mode": "position",
+                                              "initial_condition": "passive"}),
+}
+
+
+def glide_case(name, quick):
+    """glide (run_glide: record + controller + sim + glide's monitor), lockstep."""
+    from snake_glider_sim.nodes.glide import run_glide
+
+    controller, n, duration, _ = CASES[name]
+    duration = duration / 4 if quick else duration
+    out = os.path.join(OUT, f"glide_{name}")
+    for path in (out, out + "_logs"):
+        shutil.rmtree(path, ignore_errors=True)
+    t0_epoch, t0 = time.time(), time.monotonic()
+    s = run_glide(controller, n, duration, output=out, rrd=False, domain_id=171, quiet=True)
+    wall = time.monotonic() - t0
+    text = open(os.path.join(out + "_logs", "sim.log")).read()
+    first = first_state_wall(text)
+    return dict(timing=timing_of(text), wall=wall, duration=duration, status=s["status"],
+                recorded=s.get("recorded"), first_state_s=first - t0_epoch if first else None)
+
+
+def bare_case(name, quick, domain=172):
+    """sim + controller only (recorder off), lockstep."""
+    controller, n, duration, params = CASES[name]
+    duration = duration / 4 if quick else duration
+    os.makedirs(OUT, exist_ok=True)
+    sim_log = os.path.join(OUT, f"bare_{name}_sim.log")
+    ctl = launch("snake_glider_control", controller, {}, os.path.join(OUT, f"bare_{name}_ctl.log"),
+                 domain)
+    sim = launch("snake_glider_sim", "sim", {"lockstep": "true", "real_time_factor": 0.0,
+                                             "end_time_s": duration, "min_subscribers": 1,
+                                             **params}, sim_log, domain)
+    try:
+        wait_for(sim_log, "run complete", 600)
+    finally:
+        stop_all([sim, ctl])
+    return dict(timing=timing_of(open(sim_log).read()), duration=duration)
+
+
+def realtime_case(quick, domain=173):
+    """real_time_factor 1, 1 kHz, n = 3, LQR flying the chain (not lockstep), recorder on."""
+    from mcap.reader import make_reader
+
+    seconds = 5.0 if quick else 20.0
+    bag = os.path.join(OUT, "rt_1khz")
+    shutil.rmtree(bag, ignore_errors=True)
+    logs = {k: os.path.join(OUT, f"rt_{k}.log") for k in ("rec", "ctl", "sim")}
+    rec = launch("snake_glider_sim", "record", {"output": bag, "use_sim_time": "true"},
+                 logs["rec"], domain)
+    ctl = launch("snake_glider_control", "lqr", {}, logs["ctl"], domain)
+    sim = launch("snake_glider_sim", "sim", {"rate_hz": 1000.0, "step_dt": 0.001,
+                                             "real_time_factor": 1.0, "lockstep": "false",
+                                             "end_time_s": seconds, "min_subscribers": 2,
+                                             "phi_i_deg": 10.0, "psi_i_deg": 10.0},
+                 logs["sim"], domain)
+    try:
+        wait_for(logs["sim"], "run complete", 120 + 4 * seconds)
+        time.sleep(1.0)
+    finally:
+        stop_all([sim, ctl, rec])
+    text = open(logs["sim"]).read()
+    published = int(re.findall(r"published (\d+) state messages", text)[-1])
+    steps, status = [], []
+    from mcap_ros2.decoder import DecoderFactory
+
+    mcap_file = os.path.join(bag, os.path.basename(bag) + "_0.mcap")
+    with open(mcap_file, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, _, _, msg in reader.iter_decoded_messages(topics=["/state"]):
+            steps.append(msg.step)
+            status.append(msg.status)
+            last_phi_psi = np.degrees(msg.euler[:2])
+    running = [s for s in steps if s > 0]
+    gaps = sum(1 for a, b in zip(running, running[1:]) if b != a + 1)
+    return dict(timing=timing_of(text), seconds=seconds, published=published,
+                recorded=len(steps), gaps=gaps, last_status=status[-1] if status else None,
+                last_phi_psi=last_phi_psi, running=len(running))
+
+
+def library_case(name):
+    """The same trajectory in the library: compiled Dormand-Prince, and rk4_period from a
+    Python loop at the node's 100 Hz / 1 ms (ms of wall time per sim second)."""
+    from snake_glider_sim.model import (ChainModel, TravellingWaveGait, initial_state,
+                                        lqr_controller, simulate)
+    from snake_glider_sim.model.simulate import passive_initial_state, rk4_period
+
+    controller, n, duration, _ = CASES[name]
+    model = ChainModel(n)
+    if controller == "lqr":
+        law = lqr_controller(model)
+        x0 = initial_state(model, model.fixed_point(), 30.0, 40.0)
+        kw = dict(controller=law)
+    else:
+        gait = TravellingWaveGait(n, 1.6)
+        x0 = passive_initial_state(model, gait)
+        kw = dict(gait=gait)
+    simulate(model, x0, 0.1, **kw)  # load the kernels
+    t0 = time.perf_counter()
+    tr = simulate(model, x0, duration, output_dt=0.01, **kw)
+    t_dopri = (time.perf_counter() - t0) / max(tr.t[-1], 1e-9)
+    x = x0.copy()
+    tau = np.zeros(n - 1)
+    s = model.slices
+    rk4_period(model, x, 1e-3, 10, tau=tau)
+    t0 = time.perf_counter()
+    periods = int(duration * 100)
+    for k in range(periods):
+        if controller == "lqr":
+            tau = law(k * 0.01, x)
+            x, _ = rk4_period(model, x, 1e-3, 10, tau=tau)
+        else:
+            th, thd, thdd = gait(k * 0.01)
+            x, _ = rk4_period(model, x, 1e-3, 10, shape=(th, thd, thdd))
+        if max(abs(x[3]), abs(x[4])) > 1.4:
+            break
+    t_rk4 = (time.perf_counter() - t0) / ((k + 1) * 0.01)
+    return dict(dopri_rtf=1.0 / t_dopri, rk4_rtf=1.0 / t_rk4, rk4_period_us=t_rk4 * 0.01 * 1e6)
+
+
+ECHO = r"""
+import sys
+from snake_glider_sim.nodes import common
+import rclpy
+from rclpy.node import Node
+from snake_glider_msgs.msg import ChainState
+rclpy.init()
+node = Node("echo")
+pub = node.create_publisher(ChainState, "pong", 10)
+node.create_subscription(ChainState, "ping", lambda raw: pub.publish(raw), 10, raw=True)
+common.spin_until_shutdown(node)
+"""
+
+
+def round_trip_case(quick, domain=174):
+    """State-sized raw message there and back between two processes (SingleThreadedExecutor,
+    as the nodes spin)."""
+    os.environ.update({k: v for k, v in env_for(domain).items() if k.startswith(("ROS_", "FAST"))})
+    echo = subprocess.Popen([sys.executable, "-c", ECHO], env=env_for(domain), cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from snake_glider_msgs.msg import ChainState
+    from snake_glider_sim.model import ChainModel
+    from snake_glider_sim.model import fast
+    from snake_glider_sim.nodes import common
+
+    rclpy.init()
+    try:
+        node = Node("ping")
+        got = []
+        pub = node.create_publisher(ChainState, "ping", 10)
+        node.create_subscription(ChainState, "pong", lambda raw: got.append(time.perf_counter()),
+                                 10, raw=True)
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        results = {}
+        for n in (3, 20):
+            m = ChainModel(n)
+            enc = common.StateEncoder(n, m.joint_names)
+            raw, _, _ = enc.encode(1.0, 0, 1, np.zeros(fast.output_layout(n)["aero_force"].stop))
+            t0 = time.monotonic()
+            while pub.get_subscription_count() < 1 and time.monotonic() - t0 < 20:
+                ex.spin_once(timeout_sec=0.05)
+            rtts = []
+            for k in range(300 if quick else 2000):
+                got.clear()
+                t = time.perf_counter()
+                pub.publish(raw)
+                t_end = time.monotonic() + 1.0
+                while not got and time.monotonic() < t_end:
+                    ex.spin_once(timeout_sec=0.1)
+                if got:
+                    rtts.append(got[0] - t)
+            r = np.array(rtts[10:]) * 1e6
+            results[n] = dict(bytes=len(raw), p50=np.percentile(r, 50), p99=np.percentile(r, 99),
+                              mean=r.mean(), lost=len(range(300 if quick else 2000)) - len(rtts))
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        echo.send_signal(signal.SIGINT)
+        try:
+            echo.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            echo.kill()
+            echo.wait()
+    return results
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke run)")
+    args = ap.parse_args()
+    os.makedirs(OUT, exist_ok=True)
+    load0 = os.getloadavg()
+    print(f"stack benchmark on {os.cpu_count()} cores; load average at start "
+          f"{load0[0]:.2f} (1 min)", flush=True)
+    lib = {k: library_case(k) for k in CASES}
+    rt = round_trip_case(args.quick)
+    glide = {k: glide_case(k, args.quick) for k in CASES}
+    bare = {k: bare_case(k, args.quick) for k in CASES}
+    real = realtime_case(args.quick)
+    load1 = os.getloadavg()
+
+    def rtf(t):
+        return 10_000.0 / t["period"] if t else float("nan")  # 10 ms of sim time per period
+
+    print()
+    print("Lockstep, as fast as possible (100 Hz publish, 1 ms RK4 steps), RTF = sim s / wall s")
+    print("| case | glide, recorder on | recorder off | library: rk4_period loop | "
+          "library: compiled Dormand-Prince | glide wall time |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for k in CASES:
+        g, b, li = glide[k], bare[k], lib[k]
+        print(f"| {k} | {rtf(g['timing']):.1f}x | {rtf(b['timing']):.1f}x | "
+              f"{li['rk4_rtf']:.0f}x ({li['rk4_period_us']:.0f} us/period) | "
+              f"{li['dopri_rtf']:.0f}x | {g['wall']:.1f} s for {g['duration']:g} sim s "
+              f"({g['status']}, {g['recorded']} messages) |")
+    print()
+    print("Breakdown of the simulator's period, mean microseconds (rest: waiting for the "
+          "command while the controller and recorder run, and the executor)")
+    print("| case | integrate | build | publish | command | rest | period | p50 | p99 |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for label, runs in (("glide", glide), ("recorder off", bare)):
+        for k in CASES:
+            t = runs[k]["timing"]
+            if t:
+                print(f"| {k}, {label} | {t['integrate']:.0f} | {t['build']:.0f} | "
+                      f"{t['publish']:.0f} | {t['command']:.0f} | {t['rest']:.0f} | "
+                      f"{t['period']:.0f} | {t['p50']:.0f} | {t['p99']:.0f} |")
+    print()
+    print("Bare rclpy round trip between two processes (raw state-sized message, "
+          "SingleThreadedExecutor), microseconds")
+    print("| message | bytes | p50 | p99 | mean | lost |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for n, r in rt.items():
+        print(f"| ChainState n = {n} | {r['bytes']} | {r['p50']:.0f} | {r['p99']:.0f} | "
+              f"{r['mean']:.0f} | {r['lost']} |")
+    print()
+    t = real["timing"]
+    wall_rate = 1e6 / t["period"] if t else float("nan")
+    print(f"Real time (real_time_factor 1), 1 kHz, n = 3, LQR flying from phi_i = psi_i = 10 deg, "
+          f"recorder on, {real['seconds']:g} sim s:")
+    print(f"  states published {real['published']}, in the bag {real['recorded']} "
+          f"(lost {real['published'] - real['recorded']}), step gaps {real['gaps']}; "
+          f"final status {real['last_status']}, phi/psi {real['last_phi_psi'][0]:.2f}/"
+          f"{real['last_phi_psi'][1]:.2f} deg")
+    if t:
+        print(f"  running periods {t['periods']}: {wall_rate:.0f} states per wall second; period "
+              f"p50 {t['p50']:.0f} us, p99 {t['p99']:.0f} us, max {t['max']:.0f} us; "
+              f"integrate {t['integrate']:.0f}, build {t['build']:.0f}, publish "
+              f"{t['publish']:.0f}, command {t['command']:.0f} us per period")
+    print()
+    for k in CASES:
+        fs = glide[k]["first_state_s"]
+        print(f"glide {k}: time from glide's start to the first state "
+              f"{fs:.2f} s" if fs is not None else f"glide {k}: first state not found in the log")
+    print(f"load average at the end {load1[0]:.2f} (1 min)")
+
+
+if __name__ == "__main__":
+    main()
