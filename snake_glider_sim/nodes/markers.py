@@ -4,7 +4,9 @@ Like robot_state_publisher it sits next to the simulator, which it does not touc
 subscribes to ``state`` (snake_glider_msgs/ChainState) and publishes ``markers``
 (visualization_msgs/MarkerArray, relative names: a namespace moves both) at a display rate of
 sim time, every state whose stamp enters a new 1/rate_hz interval. Every marker is in the
-state's frame (``world``, Z up) and carries the state's stamp.
+state's frame (``world``, Z up) and carries the state's stamp. To cost the simulator's
+machine little, the queued states are taken in batches POLL_HZ (50) times a wall second and
+only the displayed ones are deserialised.
 
 Markers (namespace, id): ``links`` k (CUBE per link: the real chord and depth, ventral cream),
 ``dorsal`` 0 (TRIANGLE_LIST: the dorsal face of every link, orange, 0.5 mm above the box),
@@ -30,9 +32,16 @@ STATE_TOPIC = common.STATE_TOPIC
 MARKERS_TOPIC = "markers"
 #: Offset of the dorsal face above the box, m (so that it is drawn over the box's top).
 DORSAL_LIFT_M = 0.0005
-#: The state subscription: the newest states only; a display never holds the simulator up.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.BEST_EFFORT)
+#: The state subscription: reliable, so that a lockstep burst loses no displayed state, and
+#: KEEP_LAST (a writer never waits for this reader: when it falls 500 states behind, the
+#: oldest are dropped).
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500,
+                       reliability=ReliabilityPolicy.RELIABLE)
+#: The states are not taken one callback each (a wake-up of this process per state, next to a
+#: lockstep simulator on few cores) but in batches, POLL_HZ times per wall second: a wall
+#: timer takes every queued state, looks at its stamp (raw bytes) and deserialises only those
+#: that are displayed. Latency of the live markers <= 1 / POLL_HZ.
+POLL_HZ = 50.0
 PARAMETERS = {  # name: (default, lo, hi, description)
     "rate_hz": (30.0, 0.1, 1000.0, "display rate in sim time, Hz"),
     "trail_length": (300, 0, 100000, "head positions in the trail (0: no trail)"),
@@ -152,13 +161,27 @@ class MarkersNode(Node):
         self.published = 0
         self.pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         # Raw: a state that is not displayed costs only a look at its stamp (most of them at
-        # 100 Hz of states and 30 Hz of display); the displayed ones are deserialised.
+        # 100 Hz of states and 30 Hz of display); the displayed ones are deserialised. The
+        # subscription belongs to a second node that no executor spins: its states wait in
+        # the reader's queue until the poll timer takes them (see POLL_HZ).
         self._type = ChainState
-        self.create_subscription(ChainState, STATE_TOPIC,
-                                 common.guarded(self, self._on_raw_state), STATE_QOS, raw=True)
+        self._reader = Node("markers_state_reader", context=self.context,
+                            start_parameter_services=False)
+        self._sub = self._reader.create_subscription(ChainState, STATE_TOPIC, lambda m: None,
+                                                     STATE_QOS, raw=True)
+        self.create_timer(1.0 / POLL_HZ, common.guarded(self, self._poll))
         self.get_logger().info(f"markers of {self.resolve_topic_name(STATE_TOPIC)} on "
                                f"{self.resolve_topic_name(MARKERS_TOPIC)} at "
                                f"{self.rate_hz:g} Hz of sim time")
+
+    def _poll(self):
+        """Take every queued state (at most the queue's depth) and handle it."""
+        for _ in range(STATE_QOS.depth):
+            with self._sub.handle:
+                got = self._sub.handle.take_message(self._sub.msg_type, True)
+            if got is None:
+                return
+            self._on_raw_state(got[0])
 
     def _on_raw_state(self, data):
         stamp = state_stamp(data)
@@ -203,6 +226,7 @@ class MarkersNode(Node):
 
     def close(self):
         print(f"markers: published {self.published} marker arrays", flush=True)
+        self._reader.destroy_node()
 
 
 def main(argv=None):
