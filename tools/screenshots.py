@@ -14,7 +14,8 @@ Needs Chromium and Playwright (not part of ``make setup``):
     apt-get install -y chromium
     .venv/bin/pip install -r requirements-screenshots.txt
 No browser is downloaded: Playwright drives the system Chromium. Analytics of the rerun
-binary are off (CI=1, and its XDG config/data dirs under build/).
+binary are off (CI=1, and XDG config/data dirs under build/rerun_home where
+'rerun analytics disable' was run).
 """
 from __future__ import annotations
 
@@ -79,13 +80,12 @@ def rerun_binary():
 
 
 def rerun_env():
-    xdg = os.path.join(REPO, "build", "rerun_xdg")
-    env = dict(os.environ, CI="1", RERUN_ANALYTICS="0",
-               XDG_CONFIG_HOME=os.path.join(xdg, "config"),
-               XDG_DATA_HOME=os.path.join(xdg, "data"))
-    for d in (env["XDG_CONFIG_HOME"], env["XDG_DATA_HOME"]):
-        os.makedirs(d, exist_ok=True)
-    return env
+    """Analytics off: XDG dirs where 'rerun analytics disable' was run (nodes/rerun_env.py,
+    under build/ here), and CI=1."""
+    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+
+    return analytics_off_env(dict(os.environ, CI="1", SNAKE_GLIDER_RERUN_HOME=os.path.join(
+        REPO, "build", "rerun_home")))
 
 
 def write_rrd(states, t_s, layout, path):
@@ -113,7 +113,7 @@ def write_rrd(states, t_s, layout, path):
 def shoot(browser, rrd, png, region, log):
     """Serve ``rrd``, open the web viewer, wait for the chain, save ``png``; returns the
     chain-pixel fraction of the follow view."""
-    from snake_glider_sim.nodes.glide import stop_group
+    from snake_glider_sim.nodes.processes import stop_group
 
     grpc, web = free_port(), free_port()
     cmd = [rerun_binary(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc),

@@ -13,8 +13,9 @@ chain, a world view, the plots), on the sim-time timeline ``sim_time``. Where to
 
 When time goes back (the simulator was reset or restarted) or n_links changes, the view starts
 a new recording (the viewer lists each; with --save the k-th goes to FILE_<k>.rrd), so nothing
-of one glide is drawn over another. Every rerun binary it starts has its analytics off (CI=1)
-and binds 127.0.0.1. ``--no-forces`` leaves out the lift/drag arrows.
+of one glide is drawn over another. Every rerun binary it starts has its analytics off
+(nodes/rerun_env.py, and CI=1) and binds 127.0.0.1. ``--no-forces`` leaves out the lift/drag
+arrows.
 """
 from __future__ import annotations
 
@@ -177,8 +178,14 @@ class RerunViewNode(Node):
                                f"{where}")
 
     def _start_rerun(self, opts, own_group):
-        env = dict(os.environ, CI="1", RERUN_ANALYTICS="0")
-        kwargs = {"process_group": 0} if own_group else {"start_new_session": True}
+        from .processes import die_with_parent
+        from .rerun_env import analytics_off_env
+
+        env = analytics_off_env(dict(os.environ, CI="1"))  # analytics off (rerun_env)
+        # A server of ours: its own group, stopped with the node (SIGTERM from the kernel even
+        # if the node is SIGKILLed). The native viewer: its own session, the user's window.
+        kwargs = ({"process_group": 0, "preexec_fn": die_with_parent()} if own_group
+                  else {"start_new_session": True})
         p = subprocess.Popen([rerun_binary(), *opts], stdin=subprocess.DEVNULL,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
                              **kwargs)
