@@ -113,8 +113,17 @@ def glide_case(name, quick):
     wall = time.monotonic() - t0
     text = open(os.path.join(out + "_logs", "sim.log")).read()
     first = first_state_wall(text)
+    # Start-up timeline: each process's first log line (the sim's and a controller's are
+    # written when the node is built and its law ready), relative to glide's start.
+    ready = {}
+    for log in sorted(os.listdir(out + "_logs")):
+        m = re.search(r"\[(?:INFO|WARN)\] \[(\d+\.\d+)\]",
+                      open(os.path.join(out + "_logs", log), errors="replace").read())
+        if m:
+            ready[log[:-4]] = float(m.group(1)) - t0_epoch
     return dict(timing=timing_of(text), wall=wall, duration=duration, status=s["status"],
-                recorded=s.get("recorded"), first_state_s=first - t0_epoch if first else None)
+                recorded=s.get("recorded"), first_state_s=first - t0_epoch if first else None,
+                ready=ready)
 
 
 def bare_case(name, quick, domain=172):
@@ -354,6 +363,9 @@ def main():
         fs = glide[k]["first_state_s"]
         print(f"glide {k}: time from glide's start to the first state "
               f"{fs:.2f} s" if fs is not None else f"glide {k}: first state not found in the log")
+        print("  node ready (first log line), s after glide's start: " + ", ".join(
+            f"{name} {t:.2f}" for name, t in sorted(glide[k]["ready"].items(),
+                                                   key=lambda kv: kv[1])))
     print(f"load average at the end {load1[0]:.2f} (1 min)")
 
 

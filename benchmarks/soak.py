@@ -1,12 +1,16 @@
-"""Soak test (not part of the default test run): the simulator publishing at 1 kHz of sim time,
-as fast as possible, with the recorder on, for --sim-seconds (default 600) of sim time.
+"""Soak test (not part of the default test run): the simulator publishing at 1 kHz of sim time
+with LQR flying the 3-link chain and the recorder on, for --sim-seconds (default 600).
 
-    .venv/bin/python benchmarks/soak.py [--sim-seconds 600] [--out build/soak]
+    .venv/bin/python benchmarks/soak.py [--sim-seconds 600] [--real-time-factor 0] [--out build/soak]
+
+--real-time-factor 0 (default): lockstep, as fast as possible (each step waits for the
+controller's command); > 0: paced by the simulator's timer, the controller's commands applied
+as they come. The chain starts 10 deg off the fixed point in roll and pitch and the controller
+keeps it gliding, so every period integrates a moving chain (it does not topple and freeze).
 
 Prints the resident memory (VmRSS) of the simulator and the recorder over the run, the
-message rates, and checks that the MCAP holds every state the simulator published (count and
-gap-free steps). The chain starts at the fixed point with no controller, so after it topples
-the state is frozen; the messages keep their full size and rate.
+message rates, the simulator's period breakdown and jitter, and checks that the MCAP holds
+every state the simulator published (count and gap-free steps).
 """
 import argparse
 import os
@@ -30,6 +34,7 @@ def main():
     ap.add_argument("--out", default=os.path.join(REPO, "build", "soak"))
     ap.add_argument("--domain-id", type=int, default=199)
     ap.add_argument("--sample-s", type=float, default=15.0)
+    ap.add_argument("--real-time-factor", type=float, default=0.0)
     args = ap.parse_args()
     os.makedirs(args.out, exist_ok=True)
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain_id),
@@ -37,7 +42,11 @@ def main():
                FASTDDS_DEFAULT_PROFILES_FILE=os.path.join(REPO, "snake_glider_sim", "data",
                                                           "fastdds_localhost.xml"),
                ROS_LOG_DIR=os.path.join(REPO, "build", "ros_log"))
-    mcap_path = os.path.join(args.out, "soak.mcap")
+    bag = os.path.join(args.out, "soak_bag")  # a rosbag2 bag folder (the recorder's output)
+    import shutil
+
+    shutil.rmtree(bag, ignore_errors=True)
+    mcap_path = os.path.join(bag, "soak_bag_0.mcap")
 
     def launch(exe, params, log):
         cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", "snake_glider_sim", exe,
@@ -45,13 +54,20 @@ def main():
         return subprocess.Popen(cmd, env=env, cwd=REPO, stdout=open(log, "w"),
                                 stderr=subprocess.STDOUT)
 
-    rec = launch("record", {"output": mcap_path, "topics": "['state','joint_states','/clock']"},
+    rec = launch("record", {"output": bag, "topics": "['state','joint_states','/clock']"},
                  os.path.join(args.out, "record.log"))
+    ctl_cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", "snake_glider_control",
+               "lqr"]
+    ctl = subprocess.Popen(ctl_cmd, env=env, cwd=REPO,
+                           stdout=open(os.path.join(args.out, "lqr.log"), "w"),
+                           stderr=subprocess.STDOUT)
     time.sleep(2.0)
     sim_log = os.path.join(args.out, "sim.log")
-    sim = launch("sim", {"rate_hz": 1000.0, "step_dt": 0.001, "real_time_factor": 0.0,
-                         "initial_condition": "fixed_point", "wait_for_command": "false",
-                         "min_subscribers": 1, "end_time_s": args.sim_seconds}, sim_log)
+    rtf = args.real_time_factor
+    sim = launch("sim", {"rate_hz": 1000.0, "step_dt": 0.001, "real_time_factor": rtf,
+                         "lockstep": str(rtf == 0).lower(), "phi_i_deg": 10.0,
+                         "psi_i_deg": 10.0, "min_subscribers": 2,
+                         "end_time_s": args.sim_seconds}, sim_log)
     t0 = time.monotonic()
     samples = []
     while True:
@@ -64,9 +80,11 @@ def main():
             break
     wall = time.monotonic() - t0
     time.sleep(2.0)
-    for p in (sim, rec):
+    for p in (sim, ctl, rec):
         p.send_signal(signal.SIGINT)
         p.wait(timeout=60)
+    timing = re.findall(r"sim: (timing over .*)", open(sim_log).read())
+    print(f"sim {timing[-1] if timing else '(no timing line)'}")
     published = int(re.findall(r"published (\d+) state messages", open(sim_log).read())[-1])
     from mcap.reader import make_reader
 

@@ -157,7 +157,9 @@ def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EF
 
 
 def _design(model, fixed_point, Q, R):
-    import control
+    # (scipy's CARE directly: what python-control's lqr does here, bit for bit, without its
+    # 0.7 s import of matplotlib at a controller node's start-up)
+    from scipy.linalg import solve_continuous_are
 
     if model.n < 3:
         raise ModelInputError(f"LQR needs n_links >= 3 (two joint torques to control roll "
@@ -176,7 +178,9 @@ def _design(model, fixed_point, Q, R):
         raise ModelInputError(f"R must be {nj} x {nj} for n_links={model.n}, got {R.shape}")
     if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(R))):
         raise ModelInputError("Q and R must be finite")
-    K, _, _ = control.lqr(A, B, Q, R)
+    # K = R^-1 B^T P with P the stabilising solution of A^T P + P A - P B R^-1 B^T P + Q = 0.
+    P = solve_continuous_are(A, B, Q, R)
+    K = np.linalg.solve(R, B.T @ P)
     return fixed_point, np.asarray(K), A, B, Q, R
 
 
