@@ -320,7 +320,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                os.path.join(logdir, f"{name}.log"), env)
                 summary["started"].append(name)
 
-            # Watch the run from here: a third subscriber (the sim waits for all three), in
+            # Watch the run from here: one more subscriber (the sim waits for all of them), in
             # a private context that leaves signal handling to glide.
             os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE",
                                   env["FASTDDS_DEFAULT_PROFILES_FILE"])
