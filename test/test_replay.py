@@ -135,6 +135,9 @@ def test_hostile_recordings_give_one_line(tmp_path, attack):
     r = run_replay(path, "--output", str(tmp_path / "out.rrd"))
     assert "Traceback" not in r.stderr, r.stderr
     assert r.returncode == 2, (r.stdout, r.stderr)
+    if attack == "two_state_topics":  # --topic picks one
+        ok = run_replay(path, "--topic", "/robot2/state", "--output", str(tmp_path / "2.rrd"))
+        assert ok.returncode == 0 and "states" in ok.stdout, ok.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("replay: error:"), r.stderr
     expected = {"other_type": "readable, consistent", "json_encoding": "encoding 'json'",

@@ -200,31 +200,51 @@ def log_state(rec, msg, trail, forces=True):
 
 
 def log_states(rec, states, bp=None):
-    """Blueprint, the ground under the whole recording (static), then every state."""
+    """Blueprint, the ground under the whole recording (static), then every state.
+
+    ``states`` is a list, or a callable returning a fresh iterator over them (so that a long
+    recording is streamed twice, for the ground's extent and for the states, rather than
+    held in memory)."""
     from . import viz
 
+    again = states if callable(states) else (lambda: iter(states))
     send_blueprint(rec, bp)
+    lo = hi = z_min = None
+    for msg in again():
+        p = viz.chain_points(msg)
+        lo = p[:, :2].min(0) if lo is None else np.minimum(lo, p[:, :2].min(0))
+        hi = p[:, :2].max(0) if hi is None else np.maximum(hi, p[:, :2].max(0))
+        z_min = float(p[:, 2].min()) if z_min is None else min(z_min, float(p[:, 2].min()))
     trail = []
-    if states:
-        allp = np.concatenate([viz.chain_points(m) for m in states])
-        level = viz.ground_level(float(allp[:, 2].min()))
-        log_ground(rec, allp[:, :2].min(0), allp[:, :2].max(0), level, static=True)
+    if lo is not None:
+        level = viz.ground_level(z_min)
+        log_ground(rec, lo, hi, level, static=True)
         trail = Trail(fixed_level_m=level)
-    for msg in states:
+    for msg in again():
         log_state(rec, msg, trail)
 
 
-def mcap_to_rrd(mcap_path, rrd_path):
-    """Write a Rerun recording of an MCAP; returns (number of states, warning or None)."""
+def mcap_to_rrd(mcap_path, rrd_path, topic=None):
+    """Write a Rerun recording of a bag folder or MCAP; returns (number of states, warning
+    or None). The recording is streamed (bag.open_states), never held whole in memory."""
     import rerun as rr
 
-    states, warning = _read_states(mcap_path)
+    from .bag import open_states
+
+    streams = [open_states(mcap_path, topic)]  # opened first: a bad file fails before writing
+
+    def states():
+        stream = streams.pop() if streams else open_states(mcap_path, topic)
+        last[0] = stream
+        return iter(stream)
+    last = [None]
     rec = rr.RecordingStream("snake_glider_replay")
     rec.save(rrd_path)
     log_states(rec, states)
     rec.flush()
     rec.disconnect()
-    return len(states), warning
+    stream = last[0]
+    return stream.count, ("; ".join(dict.fromkeys(stream.warnings)) or None)
 
 
 #: Where ``--serve`` listens: loopback only; the ports are the defaults of --grpc-port and
@@ -236,7 +256,8 @@ SERVE_STOP_TIMEOUTS = (5.0, 3.0)
 SERVE_STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 
 
-def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WEB_PORT):
+def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WEB_PORT,
+          topic=None):
     """Convert, then serve the recording with the rerun viewer binary bound to 127.0.0.1 (the
     Python SDK's server has no bind option), in its own process group. Blocks until SIGINT,
     SIGTERM or SIGHUP, then stops the server and everything in its group and returns 0.
@@ -272,7 +293,7 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
     stop, proc = [], None
     previous = {}
     try:
-        count, warning = mcap_to_rrd(mcap_path, rrd_path)
+        count, warning = mcap_to_rrd(mcap_path, rrd_path, topic)
         if warning:
             print(f"replay: warning: {warning}", file=sys.stderr)
         # The viewer binary itself: the `rerun` script in the venv is a Python wrapper that
@@ -324,6 +345,8 @@ def main(argv=None):
     ap.add_argument("mcap", metavar="BAG", help="a bag folder (what record writes) or a .mcap")
     ap.add_argument("--output", help="the .rrd to write (default: BAG.rrd, next to the bag); "
                                      "never the input, never inside the input bag folder")
+    ap.add_argument("--topic", default=None,
+                    help="the state topic (default: the one named 'state', any namespace)")
     ap.add_argument("--serve", action="store_true",
                     help="serve the recording to a viewer on 127.0.0.1 instead of writing it")
     ap.add_argument("--grpc-port", type=int, default=SERVE_GRPC_PORT,
@@ -374,8 +397,8 @@ def main(argv=None):
             check_output(args.mcap, out)
         converting = out is not None
         if args.serve:
-            return serve(args.mcap, out, args.grpc_port, args.web_port)
-        count, warning = mcap_to_rrd(args.mcap, out)
+            return serve(args.mcap, out, args.grpc_port, args.web_port, args.topic)
+        count, warning = mcap_to_rrd(args.mcap, out, args.topic)
     except ReplayError as exc:
         print(f"replay: error: {exc}", file=sys.stderr)
         return 2
