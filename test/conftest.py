@@ -28,18 +28,10 @@ def _ticks_now():
 
 
 def _processes():
-    """{pid: (state, ppid, start tick)} of every process, from /proc/<pid>/stat."""
-    table = {}
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
-        try:
-            with open(f"/proc/{name}/stat") as fh:
-                fields = fh.read().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        table[int(name)] = (fields[0], int(fields[1]), int(fields[19]))
-    return table
+    """{pid: (state, ppid, start tick)} of every process."""
+    from snake_glider_sim.nodes.processes import proc_stat
+
+    return {pid: (f[0], int(f[1]), int(f[19])) for pid, f in proc_stat().items()}
 
 
 def _ours(pid, table):

@@ -13,19 +13,24 @@ import time
 STOP_TIMEOUTS = (10.0, 5.0)
 
 
-def proc_table():
-    """{pid: (state, ppid, pgid)} of the live processes (from /proc/<pid>/stat)."""
+def proc_stat():
+    """{pid: the fields of /proc/<pid>/stat after the command name} of every process
+    (fields[0] state, [1] ppid, [2] pgid, [19] start time in clock ticks since boot)."""
     table = {}
     for name in os.listdir("/proc"):
         if not name.isdigit():
             continue
         try:
             with open(f"/proc/{name}/stat") as fh:
-                fields = fh.read().rsplit(")", 1)[1].split()
+                table[int(name)] = fh.read().rsplit(")", 1)[1].split()
         except (OSError, IndexError):
             continue
-        table[int(name)] = (fields[0], int(fields[1]), int(fields[2]))
     return table
+
+
+def proc_table():
+    """{pid: (state, ppid, pgid)} of the live processes."""
+    return {pid: (f[0], int(f[1]), int(f[2])) for pid, f in proc_stat().items()}
 
 
 def group_members(pgid):
