@@ -91,6 +91,79 @@ def first_state_wall(log_text):
     return float(m.group(1)) if m else None
 
 
+# ---------------------------------------------------------------------------- CPU per process
+class CpuSampler:
+    """Samples, every ``every_s``, the CPU time (user + system) of this process and of every
+    child process it started (the nodes), by name; ``per_period`` gives the CPU each spent
+    between two wall times (epoch s), e.g. the first state and the end of the run."""
+
+    TICK = os.sysconf("SC_CLK_TCK")
+
+    def __init__(self, every_s=0.1):
+        import threading
+
+        self.samples = []  # (epoch s, {name: cpu s})
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(every_s,), daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+    def _name(self, pid):
+        try:
+            args = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+        except OSError:
+            return None
+        args = [a.decode(errors="replace") for a in args if a]
+        if "--ros-args" in args:  # ... run <package> <exe> --ros-args ... / lib/<pkg>/<exe>
+            exe = args[args.index("--ros-args") - 1]
+            return os.path.basename(exe)
+        return None
+
+    def _cpu(self, pid):
+        try:
+            fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        except OSError:
+            return None
+        return (int(fields[11]) + int(fields[12])) / self.TICK, int(fields[1])
+
+    def _run(self, every_s):
+        me = os.getpid()
+        while not self._stop.is_set():
+            now = time.time()
+            cpu = {"this process (glide's monitor)": sum(os.times()[:2])}
+            for name in os.listdir("/proc"):
+                if not name.isdigit():
+                    continue
+                got = self._cpu(int(name))
+                if got is None or got[1] != me:
+                    continue
+                exe = self._name(int(name))
+                if exe:
+                    cpu[exe] = cpu.get(exe, 0.0) + got[0]
+            self.samples.append((now, cpu))
+            self._stop.wait(every_s)
+
+    def per_period(self, t0, t1, periods):
+        """{name: CPU us per period} between epoch times t0 and t1 (nearest samples)."""
+        if not self.samples or t0 is None or t1 is None or periods <= 0:
+            return {}
+        a = min(self.samples, key=lambda s: abs(s[0] - t0))[1]
+        b = min(self.samples, key=lambda s: abs(s[0] - t1))[1]
+        return {k: (b[k] - a.get(k, 0.0)) / periods * 1e6 for k in b if k in a}
+
+
+def run_window(log_text):
+    """Epoch seconds of the sim's first state and of its 'run complete' line."""
+    m = re.search(r"\[INFO\] \[(\d+\.\d+)\] \[[^\]]*sim\]: run complete", log_text)
+    return first_state_wall(log_text), (float(m.group(1)) if m else None)
+
+
 # ---------------------------------------------------------------------------- runs
 CASES = {  # name: (controller, n_links, sim seconds, sim params)
     "n3_lqr": ("lqr", 3, 20.0, {}),
@@ -109,9 +182,12 @@ def glide_case(name, quick):
     for path in (out, out + "_logs"):
         shutil.rmtree(path, ignore_errors=True)
     t0_epoch, t0 = time.time(), time.monotonic()
-    s = run_glide(controller, n, duration, output=out, rrd=False, domain_id=171, quiet=True)
+    with CpuSampler() as cpu:
+        s = run_glide(controller, n, duration, output=out, rrd=False, domain_id=171, quiet=True)
     wall = time.monotonic() - t0
     text = open(os.path.join(out + "_logs", "sim.log")).read()
+    timing = timing_of(text)
+    cpu_us = cpu.per_period(*run_window(text), timing["periods"] if timing else 0)
     first = first_state_wall(text)
     # Start-up timeline: each process's first log line (the sim's and a controller's are
     # written when the node is built and its law ready), relative to glide's start.
@@ -121,9 +197,9 @@ def glide_case(name, quick):
                       open(os.path.join(out + "_logs", log), errors="replace").read())
         if m:
             ready[log[:-4]] = float(m.group(1)) - t0_epoch
-    return dict(timing=timing_of(text), wall=wall, duration=duration, status=s["status"],
+    return dict(timing=timing, wall=wall, duration=duration, status=s["status"],
                 recorded=s.get("recorded"), first_state_s=first - t0_epoch if first else None,
-                ready=ready)
+                ready=ready, cpu=cpu_us)
 
 
 def bare_case(name, quick, domain=172):
@@ -132,16 +208,23 @@ def bare_case(name, quick, domain=172):
     duration = duration / 4 if quick else duration
     os.makedirs(OUT, exist_ok=True)
     sim_log = os.path.join(OUT, f"bare_{name}_sim.log")
-    ctl = launch("snake_glider_control", controller, {}, os.path.join(OUT, f"bare_{name}_ctl.log"),
-                 domain)
+    # (n_links given, as glide does: the law is built at start-up, not in the first period)
+    ctl = launch("snake_glider_control", controller, {"n_links": n},
+                 os.path.join(OUT, f"bare_{name}_ctl.log"), domain)
     sim = launch("snake_glider_sim", "sim", {"lockstep": "true", "real_time_factor": 0.0,
                                              "end_time_s": duration, "min_subscribers": 1,
                                              **params}, sim_log, domain)
     try:
-        wait_for(sim_log, "run complete", 600)
+        with CpuSampler() as cpu:
+            wait_for(sim_log, "run complete", 600)
+            time.sleep(0.3)
     finally:
         stop_all([sim, ctl])
-    return dict(timing=timing_of(open(sim_log).read()), duration=duration)
+    text = open(sim_log).read()
+    timing = timing_of(text)
+    cpu_us = cpu.per_period(*run_window(text), timing["periods"] if timing else 0)
+    cpu_us.pop("this process (glide's monitor)", None)
+    return dict(timing=timing, duration=duration, cpu=cpu_us)
 
 
 def realtime_case(quick, domain=173):
@@ -154,18 +237,22 @@ def realtime_case(quick, domain=173):
     logs = {k: os.path.join(OUT, f"rt_{k}.log") for k in ("rec", "ctl", "sim")}
     rec = launch("snake_glider_sim", "record", {"output": bag, "use_sim_time": "true"},
                  logs["rec"], domain)
-    ctl = launch("snake_glider_control", "lqr", {}, logs["ctl"], domain)
+    ctl = launch("snake_glider_control", "lqr", {"n_links": 3}, logs["ctl"], domain)
     sim = launch("snake_glider_sim", "sim", {"rate_hz": 1000.0, "step_dt": 0.001,
                                              "real_time_factor": 1.0, "lockstep": "false",
                                              "end_time_s": seconds, "min_subscribers": 2,
                                              "phi_i_deg": 10.0, "psi_i_deg": 10.0},
                  logs["sim"], domain)
     try:
-        wait_for(logs["sim"], "run complete", 120 + 4 * seconds)
-        time.sleep(1.0)
+        with CpuSampler() as cpu:
+            wait_for(logs["sim"], "run complete", 120 + 4 * seconds)
+            time.sleep(1.0)
     finally:
         stop_all([sim, ctl, rec])
     text = open(logs["sim"]).read()
+    timing = timing_of(text)
+    cpu_us = cpu.per_period(*run_window(text), timing["periods"] if timing else 0)
+    cpu_us.pop("this process (glide's monitor)", None)
     published = int(re.findall(r"published (\d+) state messages", text)[-1])
     steps, status = [], []
     from mcap_ros2.decoder import DecoderFactory
@@ -179,7 +266,7 @@ def realtime_case(quick, domain=173):
             last_phi_psi = np.degrees(msg.euler[:2])
     running = [s for s in steps if s > 0]
     gaps = sum(1 for a, b in zip(running, running[1:]) if b != a + 1)
-    return dict(timing=timing_of(text), seconds=seconds, published=published,
+    return dict(timing=timing, cpu=cpu_us, seconds=seconds, published=published,
                 recorded=len(steps), gaps=gaps, last_status=status[-1] if status else None,
                 last_phi_psi=last_phi_psi, running=len(running))
 
@@ -336,6 +423,19 @@ def main():
                 print(f"| {k}, {label} | {t['integrate']:.0f} | {t['build']:.0f} | "
                       f"{t['publish']:.0f} | {t['command']:.0f} | {t['rest']:.0f} | "
                       f"{t['period']:.0f} | {t['p50']:.0f} | {t['p99']:.0f} |")
+    print()
+    print("CPU time per period of each process, microseconds (between the first state and the "
+          "end of the run; on 2 cores a lockstep period cannot be shorter than about half the "
+          "total, nor than the sim's own share plus one round trip)")
+    rows = [(f"{k}, glide", glide[k]) for k in CASES] + \
+        [(f"{k}, recorder off", bare[k]) for k in CASES] + [("real time 1 kHz, n3_lqr", real)]
+    for label, r in rows:
+        c = r.get("cpu") or {}
+        total = sum(c.values())
+        print(f"  {label}: " + ", ".join(f"{name} {v:.0f}" for name, v in
+                                         sorted(c.items(), key=lambda kv: -kv[1]))
+              + f"; total {total:.0f} (period {r['timing']['period']:.0f})"
+              if r.get("timing") else f"  {label}: no timing")
     print()
     print("Bare rclpy round trip between two processes (raw state-sized message, "
           "SingleThreadedExecutor), microseconds")

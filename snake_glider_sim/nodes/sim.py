@@ -70,8 +70,9 @@ WALL_PERIOD_RANGE_S = (1e-6, 3600.0)
 MAX_SUBSTEPS = 10000
 #: Wall period of the housekeeping timer in lockstep as fast as possible (the steps themselves
 #: follow the commands): watchdog, repeats while waiting, frozen states of a stopped chain, s.
-LOCKSTEP_POLL_S = 1e-3
-#: History depth of the state, joint_states and /clock publishers (messages).
+LOCKSTEP_POLL_S = 5e-3
+#: History depth of the state, joint_states and /clock publishers when started as fast as
+#: possible (messages; paced: 10).
 STATE_DEPTH = 1000
 #: Most publish periods one call of the step service may advance (each takes up to ~20 ms of
 #: wall time at MAX_LINKS; all other callbacks wait meanwhile). Call again for more.
@@ -206,14 +207,15 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(
             common.guarded(self, self._on_set_parameters, parameters=True))
 
-        # Reliable, KEEP_LAST STATE_DEPTH: as fast as possible without lockstep nothing paces
-        # the sim but the subscribers; a deep writer history lets a recorder that falls behind
-        # for a while (its own queue is 1000 deep) catch up instead of losing states.
-        self.state_pub = self.create_publisher(ChainState, common.STATE_TOPIC, STATE_DEPTH)
-        self.joint_pub = self.create_publisher(JointState, common.JOINT_STATES_TOPIC,
-                                               STATE_DEPTH)
+        # Reliable, KEEP_LAST: started as fast as possible (real_time_factor 0) nothing paces
+        # the sim but its subscribers; a deep writer history (STATE_DEPTH) lets a recorder
+        # that falls behind for a while (its own queue is 1000 deep) catch up instead of
+        # losing states. Paced, the usual 10. (Chosen at start-up.)
+        depth = STATE_DEPTH if self.cfg["real_time_factor"] == 0 else 10
+        self.state_pub = self.create_publisher(ChainState, common.STATE_TOPIC, depth)
+        self.joint_pub = self.create_publisher(JointState, common.JOINT_STATES_TOPIC, depth)
         # One /clock per domain: a second simulator must not publish it (two clocks jump).
-        self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, STATE_DEPTH)
+        self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, depth)
                           if self.cfg["publish_clock"] else None)
         # Raw (serialized) commands: the size is checked before rclpy builds Python lists
         # of a possibly enormous message (see _on_raw_command). Depth 1: the command is held
@@ -316,8 +318,10 @@ class SimNode(Node):
         except ModelInputError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self._params = params_obj  # used by reset_simulation: applies at the next reset
-        restart_timer = (new["rate_hz"], new["real_time_factor"]) != \
-            (self.cfg["rate_hz"], self.cfg["real_time_factor"])
+        # (lockstep too: as fast as possible, it decides whether the timer or the commands
+        # drive the steps)
+        restart_timer = (new["rate_hz"], new["real_time_factor"], new["lockstep"]) != \
+            (self.cfg["rate_hz"], self.cfg["real_time_factor"], self.cfg["lockstep"])
         self.cfg = new
         if restart_timer:
             self._start_timer()
