@@ -77,6 +77,9 @@ STATE_DEPTH = 1000
 #: Most publish periods one call of the step service may advance (each takes up to ~20 ms of
 #: wall time at MAX_LINKS; all other callbacks wait meanwhile). Call again for more.
 MAX_STEP_PERIODS = 1000
+#: Least wall time between two states of one step-service call, s (the whole call blocks the
+#: node anyway; ~1 ms is what a step cost before the compiled period and byte messages).
+STEP_SPACING_S = 1e-3
 _RESTART = "cannot change at run time; restart the simulator with the new value"
 
 PARAMETERS = {
@@ -731,7 +734,14 @@ class SimNode(Node):
             response.message = "the chain has diverged (or failed): reset first"
         else:
             done = 0
+            next_at = time.perf_counter()
             while done < n:
+                # Spaced by STEP_SPACING_S of wall time: a burst of up to MAX_STEP_PERIODS
+                # states would otherwise outrun a subscriber that takes each in Python.
+                pause = next_at - time.perf_counter()
+                if pause > 0:
+                    time.sleep(pause)
+                next_at = time.perf_counter() + STEP_SPACING_S
                 stopped = self.advance(1)
                 done += 1
                 self.publish()
