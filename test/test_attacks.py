@@ -115,6 +115,8 @@ STARTUP_ATTACKS = [
     (["-p", "passive_frequency_hz:=1e-300"], "passive_frequency_hz must be in"),
     (["-p", "divergence_deg:=-0.0"], "divergence_deg must be in"),
     (["-p", "coefficient_file:=/etc/passwd"], "parameter coefficient_file"),
+    # the sim is the clock: on sim time it would wait for itself forever
+    (["-p", "use_sim_time:=true"], "use_sim_time must be false for the simulator"),
     (["-p", "rerun_rrd:=/nonexistent_dir/run.rrd"], "parameter rerun_rrd: cannot write"),
     (["--params-file", "/nonexistent/params.yaml"], "file not found"),
     (["--params-file", "{tmp}/malformed.yaml"], "not valid YAML"),
@@ -185,6 +187,7 @@ RUNTIME_ATTACKS = [
     ("initial_condition", "bogus", "initial_condition must be one of"),
     ("coefficient_file", "/etc/passwd", "first line is not a header"),
     ("coefficient_file", "/nonexistent/table.csv", "file not found"),
+    ("use_sim_time", True, "use_sim_time must be false for the simulator"),
 ]
 
 

@@ -71,6 +71,14 @@ MAX_SUBSTEPS = 10000
 #: Wall period of the housekeeping timer in lockstep as fast as possible (the steps themselves
 #: follow the commands): watchdog, repeats while waiting, frozen states of a stopped chain, s.
 LOCKSTEP_POLL_S = 5e-3
+#: Why the simulator refuses use_sim_time: it would wait for a /clock that only it publishes.
+USE_SIM_TIME_REASON = ("parameter use_sim_time must be false for the simulator: it is the "
+                       "source of sim time (it publishes /clock)")
+#: As fast as possible without lockstep, nothing but acknowledgements paces the sim: every
+#: this many states it waits (at most ACK_WAIT_S) until its subscribers have taken them, so
+#: that a slower recorder never falls a writer history (STATE_DEPTH) behind and loses states.
+ACK_EVERY = 250
+ACK_WAIT_S = 1.0
 #: History depth of the state, joint_states and /clock publishers when started as fast as
 #: possible (messages; paced: 10).
 STATE_DEPTH = 1000
@@ -205,6 +213,8 @@ class SimNode(Node):
             self.declare_parameter(name, spec.default,
                                    ParameterDescriptor(description=spec.description))
         self.cfg = validate({name: self.get_parameter(name).value for name in PARAMETERS})
+        if self.get_parameter("use_sim_time").value is not False:
+            raise ModelInputError(USE_SIM_TIME_REASON)
         self._params = self._make_params(self.cfg["coefficient_file"])
         self.callback_errors = 0
         self.add_on_set_parameters_callback(
@@ -288,8 +298,10 @@ class SimNode(Node):
         except Exception as exc:  # rerun's error types are not part of its API
             raise ModelInputError(f"parameter rerun_rrd: cannot write {path} "
                                   f"({type(exc).__name__})") from None
+        from .replay import Trail
+
         send_blueprint(self._rerun)
-        self._rerun_trail = []
+        self._rerun_trail = Trail()  # (the trail and the ground under it so far)
 
     @staticmethod
     def _make_params(path):
@@ -305,8 +317,10 @@ class SimNode(Node):
     def _on_set_parameters(self, params):
         new = dict(self.cfg)
         for p in params:
+            if p.name == "use_sim_time" and p.value is not False:
+                return SetParametersResult(successful=False, reason=USE_SIM_TIME_REASON)
             if p.name not in PARAMETERS:
-                continue  # (use_sim_time and the like: rclpy's business)
+                continue  # (the other parameters rclpy declares: its business)
             runtime = PARAMETERS[p.name].runtime
             if p.value != self.cfg[p.name] and runtime not in (None, NEXT_RESET):
                 return SetParametersResult(successful=False, reason=runtime)
@@ -568,6 +582,11 @@ class SimNode(Node):
         self.advance(1)
         self.timing.add("integrate", time.perf_counter() - t0)
         self.publish()
+        if self.cfg["real_time_factor"] == 0 and not self.cfg["lockstep"] and \
+                self.published % ACK_EVERY == 0:
+            from rclpy.duration import Duration
+
+            self.state_pub.wait_for_all_acked(Duration(nanoseconds=int(ACK_WAIT_S * 1e9)))
         self.timing.period(time.perf_counter())
 
     def _next_time(self, period):
