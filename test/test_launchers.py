@@ -212,7 +212,9 @@ def test_glide_signalled_mid_glide_stops_cleanly(tmp_path, launch, sig, ns_args,
     finally:
         watch.close()
     assert rc == 128 + sig, out
-    assert_one_clean_line(out, f"glide: interrupted by {sig.name} during the glide (t = ")
+    # (the sim time is in the line once glide's own monitor has a state: the watcher here is
+    # a subscriber too, so the sim may start before the monitor is up)
+    assert_one_clean_line(out, f"glide: interrupted by {sig.name} during the glide")
     assert "stopped sim (0), lqr (0), record (0)" in out, out
     assert g.leftovers() == []
     topics = bag_topics(bag)  # the recorder finished the bag: it has a summary
