@@ -21,7 +21,7 @@ setup: $(STAMP)
 MSG_FILES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
 MSG_STAMP := $(VENV)/.msgs-stamp
 
-$(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP) snake_glider_sim/model/fast.py
+$(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP) snake_glider_sim/model/fast.py snake_glider_sim/model/plant.py
 	$(PY) -m pip install -q --no-deps -e .
 	$(PY) -m snake_glider_sim.ament_layout $(CURDIR)/$(VENV)
 	# Compile the model's kernels once into Numba's on-disk cache, so that nodes and test
