@@ -362,3 +362,35 @@ def test_load_1khz_as_fast_as_possible_records_everything(tmp_path):
         assert summary.statistics.channel_message_counts[ids["/state"]] == published
         meta = {m.name: m.metadata for m in reader.iter_metadata()}["snake_glider_run"]
     assert meta["dropped_states"] == "0"
+
+
+def test_wait_for_nodes_holds_the_first_state_until_the_named_subscriber_is_there(tmp_path):
+    """min_subscribers alone can be met by an onlooker while the recorder still connects
+    (the bag then misses the first states): wait_for_nodes names who must be there."""
+    from snake_glider_msgs.msg import ChainState
+
+    domain = new_domain()
+    sim = start("snake_glider_sim", "sim", {"wait_for_command": "false", "min_subscribers": 1,
+                                            "initial_condition": "fixed_point",
+                                            "wait_for_nodes": "late_recorder"},
+                domain, tmp_path / "sim.log")
+    mon = Monitor(domain)  # the onlooker: meets min_subscribers
+    try:
+        _spin_for(mon, 6.0)
+        assert mon.states == [], "published before the named subscriber was there"
+        late = mon.node.__class__("late_recorder", context=mon.context)
+        got = []
+        late.create_subscription(ChainState, "state", got.append, 10)
+        ex = _executor(mon)
+        ex.add_node(late)
+        t0 = time.monotonic()
+        while not got and time.monotonic() - t0 < 30:
+            ex.spin_once(timeout_sec=0.05)
+        ex.remove_node(late)
+        ex.remove_node(mon.node)
+        # (the first period: step 1, or 0 when the initial state is published first)
+        assert got and got[0].step <= 1, "no state, or not from the start, for late_recorder"
+        late.destroy_node()
+    finally:
+        mon.close()
+        assert stop(sim) == 0

@@ -279,6 +279,9 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
         # recorder, controller, this monitor (and the markers node): none misses a state
         "lockstep": str(lockstep).lower(), "end_time_s": duration,
         "min_subscribers": 4 if markers else 3,
+        # by name too: an onlooker (a test's watcher, rerun_view) must not make up the count
+        # while the recorder is still connecting (its bag would miss the first states)
+        "wait_for_nodes": ",".join(["record", controller, "glide_monitor"]),
         "initial_condition": "passive" if controller == "kinematic_gait" else "perturbed",
         "phi_i_deg": phi_deg, "psi_i_deg": psi_deg,
     }

@@ -105,6 +105,10 @@ PARAMETERS = {
                                    "command"),
     "min_subscribers": Spec(0, "publish nothing until the state topic has this many "
                                "subscribers", 0, 1000),
+    "wait_for_nodes": Spec("", "comma-separated names of nodes (relative: in the simulator's "
+                               "namespace) that must subscribe to the state topic before the "
+                               "first state, e.g. 'record,lqr' (a count alone can be met by "
+                               "an onlooker while the recorder is still connecting)"),
     "end_time_s": Spec(0.0, "stop integrating and publishing at this sim time, s (0: never)",
                        0.0, 1e9),
     "lockstep": Spec(False, "wait for a command stamped with the current state before each "
@@ -259,6 +263,7 @@ class SimNode(Node):
         self._last_publish_wall = -math.inf
         self.timing = common.PeriodTiming()
         self.finished = False
+        self._named_ready = False
         self.reset_simulation(self.cfg["n_links"], self.cfg["initial_condition"])
         self._load_kernels()
         self._timer = None
@@ -339,6 +344,8 @@ class SimNode(Node):
         # drive the steps)
         restart_timer = (new["rate_hz"], new["real_time_factor"], new["lockstep"]) != \
             (self.cfg["rate_hz"], self.cfg["real_time_factor"], self.cfg["lockstep"])
+        if new["wait_for_nodes"] != self.cfg["wait_for_nodes"]:
+            self._named_ready = False  # (before the next state: check the new names)
         self.cfg = new
         if restart_timer:
             self._start_timer()
@@ -534,7 +541,7 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ stepping
     def _on_timer(self):
-        if self.state_pub.get_subscription_count() < self.cfg["min_subscribers"]:
+        if not self._subscribers_ready():
             return  # nobody (or not everybody) listening yet: nothing would be recorded
         end = self.cfg["end_time_s"]
         if end > 0 and self.t >= end - 1e-9:
@@ -565,10 +572,28 @@ class SimNode(Node):
         return (self.cfg["wait_for_command"] and self.last_command_wall is None) or \
             (self.cfg["lockstep"] and self.last_command_stamp < self.t - 1e-9)
 
+    def _subscribers_ready(self):
+        """min_subscribers matched, and every node of wait_for_nodes seen subscribing to the
+        state topic (checked until it first holds: the run has then started)."""
+        if self.state_pub.get_subscription_count() < self.cfg["min_subscribers"]:
+            return False
+        if self._named_ready:
+            return True
+        names = [n.strip() for n in self.cfg["wait_for_nodes"].split(",") if n.strip()]
+        if names:
+            ns = self.get_namespace().rstrip("/")
+            want = {n if n.startswith("/") else f"{ns}/{n}" for n in names}
+            have = {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                    self.get_subscriptions_info_by_topic(self.state_pub.topic_name)}
+            if not want <= have:
+                return False
+        self._named_ready = True
+        return True
+
     def _may_step(self):
         """A command just arrived in lockstep: may the chain advance now? (What the timer
         checks before a step, with the watchdog and frozen states left to the timer.)"""
-        if self.state_pub.get_subscription_count() < self.cfg["min_subscribers"]:
+        if not self._subscribers_ready():
             return False
         end = self.cfg["end_time_s"]
         if end > 0 and self.t >= end - 1e-9:
