@@ -19,6 +19,10 @@ SESSION_VAR = "SNAKE_GLIDER_TEST_SESSION"
 _PID = os.getpid()
 _MARK = f"{SESSION_VAR}={_PID}".encode()
 os.environ[SESSION_VAR] = str(_PID)
+#: Helpers that multiprocessing starts for the pytest process itself (a test's process pool
+#: leaves its resource tracker running until the interpreter exits): not a test's leftover.
+_OWN_HELPERS = ("from multiprocessing.resource_tracker import main",
+                "from multiprocessing.forkserver import main")
 _windows = []  # (start tick, end tick, test id): when each test ran, in clock ticks since boot
 
 
@@ -62,6 +66,8 @@ def leftover_processes():
                 cmd = fh.read().replace(b"\0", b" ").decode(errors="replace").strip()
         except OSError:
             continue
+        if table[pid][1] == _PID and any(h in cmd for h in _OWN_HELPERS):
+            continue  # the pytest process's own helper: it ends when pytest does
         found.append((pid, start, cmd))
     return found
 
