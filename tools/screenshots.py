@@ -70,15 +70,6 @@ def free_port():
         return s.getsockname()[1]
 
 
-def rerun_binary():
-    import importlib.util
-
-    spec = importlib.util.find_spec("rerun_cli")
-    exe = os.path.join(os.path.dirname(spec.origin), "rerun") if spec else ""
-    return exe if os.access(exe, os.X_OK) else os.path.join(os.path.dirname(sys.executable),
-                                                            "rerun")
-
-
 def rerun_env():
     """Analytics off: XDG dirs where 'rerun analytics disable' was run (nodes/rerun_env.py,
     under build/ here), and CI=1."""
@@ -114,6 +105,7 @@ def shoot(browser, rrd, png, region, log):
     """Serve ``rrd``, open the web viewer, wait for the chain, save ``png``; returns the
     chain-pixel fraction of the follow view."""
     from snake_glider_sim.nodes.processes import stop_group
+    from snake_glider_sim.nodes.rerun_env import rerun_binary
 
     grpc, web = free_port(), free_port()
     cmd = [rerun_binary(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc),

@@ -924,29 +924,47 @@ def _all_finite(x):
 
 
 @njit(cache=True)
-def rk4_period_torque(p, x, tau, dt, n_sub):
-    """``n_sub`` RK4 steps of ``dt`` s from state ``x`` with joint torques ``tau`` (N m) held
-    (eq. 2 and 3). Returns (new state, substeps done): fewer than n_sub if a step gave a
-    non-finite state (the returned state is then the last finite one)."""
+def _rhs_either(p, y, prescribed, u, out, ws):
+    """The right-hand side of one of the two modes: ``u`` is the joint torque (N m) or, with
+    ``prescribed``, the held shape acceleration (rad/s^2)."""
+    if prescribed:
+        _rhs_prescribed(p, y, u, out, ws)
+    else:
+        _rhs_torque(p, y, u, out, ws)
+
+
+@njit(cache=True)
+def _rk4_period(p, y, prescribed, u, dt, n_sub):
+    """``n_sub`` classical RK4 steps of ``dt`` s from ``y`` (changed in place) with ``u``
+    held; the substeps done (fewer than n_sub if a step gave a non-finite state: ``y`` is
+    then the last finite one)."""
     ws = _workspace(p.n)
-    S = x.size
-    y = x.copy()
+    S = y.size
     k1, k2, k3, k4 = np.empty(S), np.empty(S), np.empty(S), np.empty(S)
     ys, y_new = np.empty(S), np.empty(S)
     half = 0.5 * dt
     for step in range(n_sub):
-        _rhs_torque(p, y, tau, k1, ws)
+        _rhs_either(p, y, prescribed, u, k1, ws)
         _axpy(y, half, k1, ys)
-        _rhs_torque(p, ys, tau, k2, ws)
+        _rhs_either(p, ys, prescribed, u, k2, ws)
         _axpy(y, half, k2, ys)
-        _rhs_torque(p, ys, tau, k3, ws)
+        _rhs_either(p, ys, prescribed, u, k3, ws)
         _axpy(y, dt, k3, ys)
-        _rhs_torque(p, ys, tau, k4, ws)
+        _rhs_either(p, ys, prescribed, u, k4, ws)
         _rk4_combine(y, k1, k2, k3, k4, dt, y_new)
         if not _all_finite(y_new):
-            return y, step
+            return step
         y[:] = y_new
-    return y, n_sub
+    return n_sub
+
+
+@njit(cache=True)
+def rk4_period_torque(p, x, tau, dt, n_sub):
+    """``n_sub`` RK4 steps of ``dt`` s from state ``x`` with joint torques ``tau`` (N m) held
+    (eq. 2 and 3). Returns (new state, substeps done): fewer than n_sub if a step gave a
+    non-finite state (the returned state is then the last finite one)."""
+    y = x.copy()
+    return y, _rk4_period(p, y, False, tau, dt, n_sub)
 
 
 @njit(cache=True)
@@ -954,29 +972,12 @@ def rk4_period_prescribed(p, x, theta, theta_dot, theta_ddot, dt, n_sub):
     """``n_sub`` RK4 steps of ``dt`` s with the shape prescribed (eq. 8 to 10): the shape
     entries of ``x`` start at (theta, theta_dot) and follow the held shape acceleration
     ``theta_ddot`` (rad/s^2). Returns (new state, substeps done), as rk4_period_torque."""
-    ws = _workspace(p.n)
-    S = x.size
     nj = p.n - 1
     y = x.copy()
     for k in range(nj):
         y[12 + k] = theta[k]
         y[12 + nj + k] = theta_dot[k]
-    k1, k2, k3, k4 = np.empty(S), np.empty(S), np.empty(S), np.empty(S)
-    ys, y_new = np.empty(S), np.empty(S)
-    half = 0.5 * dt
-    for step in range(n_sub):
-        _rhs_prescribed(p, y, theta_ddot, k1, ws)
-        _axpy(y, half, k1, ys)
-        _rhs_prescribed(p, ys, theta_ddot, k2, ws)
-        _axpy(y, half, k2, ys)
-        _rhs_prescribed(p, ys, theta_ddot, k3, ws)
-        _axpy(y, dt, k3, ys)
-        _rhs_prescribed(p, ys, theta_ddot, k4, ws)
-        _rk4_combine(y, k1, k2, k3, k4, dt, y_new)
-        if not _all_finite(y_new):
-            return y, step
-        y[:] = y_new
-    return y, n_sub
+    return y, _rk4_period(p, y, True, theta_ddot, dt, n_sub)
 
 
 def warm_up():

@@ -249,7 +249,7 @@ def mcap_to_rrd(mcap_path, rrd_path, topic=None):
 
 #: Where ``--serve`` listens: loopback only; the ports are the defaults of --grpc-port and
 #: --web-port.
-SERVE_BIND, SERVE_GRPC_PORT, SERVE_WEB_PORT = "127.0.0.1", 9876, 9090
+SERVE_BIND, SERVE_GRPC_PORT, SERVE_WEB_PORT = "127.0.0.1", 9876, 9090  # = rerun_env.BIND
 #: Seconds the rerun server gets to exit after SIGINT, then after SIGTERM, before SIGKILL.
 SERVE_STOP_TIMEOUTS = (5.0, 3.0)
 #: Signals that stop ``replay`` (and the server it started).
@@ -262,30 +262,20 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
     Python SDK's server has no bind option), in its own process group. Blocks until SIGINT,
     SIGTERM or SIGHUP, then stops the server and everything in its group and returns 0.
     Raises ReplayError when a port is taken or the server fails."""
-    import importlib.util
     import shutil
     import signal
-    import socket
     import subprocess
     import tempfile
     import time
 
     from .processes import die_with_parent, stop_group
 
+    from .rerun_env import analytics_off_env, check_free, check_ports, rerun_binary
+
     ports = {"--grpc-port": grpc_port, "--web-port": web_port}
-    for opt, port in ports.items():
-        if not isinstance(port, int) or not 1 <= port <= 65535:
-            raise ReplayError(f"{opt} {port}: a port is 1..65535")
-    if grpc_port == web_port:
-        raise ReplayError(f"--grpc-port and --web-port are both {grpc_port}")
+    check_ports(ports, ReplayError)
     for opt, port in ports.items():  # before the (slow) conversion: say so at once
-        with socket.socket() as s:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does
-            try:
-                s.bind((SERVE_BIND, port))
-            except OSError as exc:
-                raise ReplayError(f"{SERVE_BIND}:{port} ({opt}) is not free "
-                                  f"({exc.strerror}); pick another with {opt}") from None
+        check_free(opt, port, ReplayError)
     tmpdir = None
     if rrd_path is None:
         tmpdir = tempfile.mkdtemp(prefix="snake_glider_serve_")
@@ -296,20 +286,12 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
         count, warning = mcap_to_rrd(mcap_path, rrd_path, topic)
         if warning:
             print(f"replay: warning: {warning}", file=sys.stderr)
-        # The viewer binary itself: the `rerun` script in the venv is a Python wrapper that
-        # runs it as a child (a signal to the wrapper alone would orphan the server).
-        spec = importlib.util.find_spec("rerun_cli")
-        rerun = os.path.join(os.path.dirname(spec.origin), "rerun") if spec else ""
-        if not os.access(rerun, os.X_OK):
-            rerun = os.path.join(os.path.dirname(sys.executable), "rerun")
-        cmd = [rerun, "--serve-web", "--bind", SERVE_BIND, "--port", str(grpc_port),
+        cmd = [rerun_binary(), "--serve-web", "--bind", SERVE_BIND, "--port", str(grpc_port),
                "--web-viewer-port", str(web_port), rrd_path]
         # From here a stop signal is only noted: the loop below stops the server.
         for name in SERVE_STOP_SIGNALS:
             sig = getattr(signal, name)
             previous[sig] = signal.signal(sig, lambda signum, frame: stop.append(signum))
-        from .rerun_env import analytics_off_env
-
         # (its own group; killed by the kernel if replay itself is SIGKILLed)
         proc = subprocess.Popen(cmd, env=analytics_off_env(), stdin=subprocess.DEVNULL,
                                 process_group=0, preexec_fn=die_with_parent())

@@ -29,12 +29,12 @@ import time
 os.environ.setdefault("RERUN_ANALYTICS", "0")
 
 from . import common  # noqa: E402
+from .rerun_env import BIND, check_free, check_ports, rerun_binary  # noqa: E402
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa
 
 APP_ID = "snake_glider_live"
-BIND = "127.0.0.1"
 GRPC_PORT, WEB_PORT = 9876, 9090
 #: Reliable and deep, as the recorder: a burst of a lockstep run is logged in full.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -59,17 +59,6 @@ class ViewError(ValueError):
     """Bad arguments or no viewer to log to; the message says why (one line)."""
 
 
-def rerun_binary():
-    """The viewer binary itself (the venv's ``rerun`` script is a Python wrapper that would
-    leave the binary behind when signalled alone)."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("rerun_cli")
-    exe = os.path.join(os.path.dirname(spec.origin), "rerun") if spec else ""
-    return exe if os.access(exe, os.X_OK) else os.path.join(os.path.dirname(sys.executable),
-                                                            "rerun")
-
-
 def _port_open(port):
     with socket.socket() as s:
         s.settimeout(0.2)
@@ -77,13 +66,7 @@ def _port_open(port):
 
 
 def _check_free(opt, port):
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((BIND, port))
-        except OSError as exc:
-            raise ViewError(f"{BIND}:{port} ({opt}) is not free ({exc.strerror}); pick "
-                            f"another with {opt}") from None
+    check_free(opt, port, ViewError)
 
 
 def parse_args(argv):
@@ -105,11 +88,10 @@ def parse_args(argv):
         raise ViewError(message)
     ap.error = error
     args = ap.parse_args(argv)
-    for opt, port in (("--grpc-port", args.grpc_port), ("--web-port", args.web_port)):
-        if not 1 <= port <= 65535:
-            raise ViewError(f"{opt} {port}: a port is 1..65535")
-    if args.serve and args.grpc_port == args.web_port:
-        raise ViewError(f"--grpc-port and --web-port are both {args.grpc_port}")
+    check_ports({"--grpc-port": args.grpc_port}, ViewError)
+    check_ports({"--web-port": args.web_port}, ViewError)
+    if args.serve:
+        check_ports({"--grpc-port": args.grpc_port, "--web-port": args.web_port}, ViewError)
     if args.save is not None:
         if not args.save.endswith(".rrd"):
             raise ViewError(f"--save {args.save}: give a file name ending in .rrd")
