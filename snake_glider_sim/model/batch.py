@@ -13,8 +13,10 @@ import numpy as np
 from .errors import ModelInputError
 
 
-def batch_derivatives(model, X, T=None):
-    """dX/dt for a batch of states X (B, state_size) and torques T (B, n-1) (None: zero)."""
+def batch_derivatives(model, X, T=None, t=0.0):
+    """dX/dt for a batch of states X (B, state_size) and torques T (B, n-1) (None: zero), all
+    at time ``t`` (s) in ``model.wind``."""
+    t = model._check_time(t)
     X = np.asarray(X, dtype=float)
     if X.ndim != 2 or X.shape[1] != model.state_size:
         raise ModelInputError(f"batch of states must have shape (B, {model.state_size}), "
@@ -29,9 +31,13 @@ def batch_derivatives(model, X, T=None):
                               f"{model.n_joints}), got {T.shape}")
     if not np.all(np.isfinite(T)):
         raise ModelInputError("batch of torques contains NaN or infinite values")
+    wind = None if model.wind.is_still else model.wind
     if model.backend == "fast":
-        from .fast import rhs_torque_batch
+        from .fast import rhs_torque_batch, rhs_torque_batch_wind
 
-        return rhs_torque_batch(model._plant, np.ascontiguousarray(X),
-                                np.ascontiguousarray(T))
-    return np.stack([model._derivatives_reference(x, t) for x, t in zip(X, T)])
+        if wind is None:
+            return rhs_torque_batch(model._plant, np.ascontiguousarray(X),
+                                    np.ascontiguousarray(T))
+        return rhs_torque_batch_wind(model._plant, np.ascontiguousarray(X),
+                                     np.ascontiguousarray(T), t, wind._array)
+    return np.stack([model._derivatives_reference(x, tau, t, wind) for x, tau in zip(X, T)])

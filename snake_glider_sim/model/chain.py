@@ -23,6 +23,14 @@ Frames and sign conventions (the one source of truth; the README repeats it)
 * State vector ``x`` (length ``12 + 2 (n - 1)``): head position r (inertial), Euler angles
   (phi, psi, chi), head velocity v (body frame), angular velocity omega of link 1 (body frame),
   theta_2..theta_n, and their rates.
+* Wind (:mod:`.wind`): ``w(t)`` is the velocity of the air mass in the **inertial** frame
+  (m/s, Z up, so an up-gust has w_Z > 0), uniform in space. The state stays inertial (r, v
+  are relative to the ground); only the aerodynamics see the air: each strip's velocity
+  relative to the air is its velocity minus ``C w(t)`` (body components). The plant is
+  time-dependent only through w(t). In a steady wind W the motion relative to the air mass
+  is the still-air motion: r(t) - W t and v - C W follow the still-air equations (tested).
+  Fixed points and the linearisation are of the still-air plant (equivalently: relative to
+  the air).
 
 Dynamics: generalised speeds ``u = (v, omega, dtheta/dt)``; Newton-Euler summed over links
 for the six whole-body equations and the moment about each joint axis for the shape
@@ -51,8 +59,11 @@ import numpy as np
 from .errors import ModelInputError
 from .parameters import Parameters
 from .plant import check_links, describe, joint_matrix, reduced_indices, strip_offsets
+from .wind import Wind
 
 _Z = np.array([0.0, 0.0, 1.0])
+#: The compiled kernels' encoding of still air (Wind.to_array of Wind.still()).
+_STILL_ARRAY = np.zeros(3)
 #: Implementations of the right-hand side: "fast" (compiled, :mod:`.fast`) and "reference"
 #: (the NumPy code in this module, the readable statement and the tests' oracle).
 BACKENDS = ("fast", "reference")
@@ -173,6 +184,12 @@ class Telemetry:
     roll_pitch_yaw_deg : (3,) of the velocity-aligned x'-y'-z' frame (section 2.5, fig. 1B).
     quaternion : (4,) orientation of link 1 (x, y, z, w), inertial from body.
     joint_position, joint_velocity : (n-1,) joint angles q_k and rates, rad and rad/s.
+    wind_velocity : (3,) wind at this time, inertial, m/s (zeros in still air).
+    com_air_velocity : (3,) centre-of-mass velocity relative to the air, inertial, m/s
+        (its norm is the airspeed).
+
+    Angle of attack, sweep and aerodynamic force are relative to the air; com_velocity and
+    roll_pitch_yaw_deg (the velocity-aligned frame) are relative to the ground.
     """
 
     link_points: np.ndarray
@@ -187,6 +204,8 @@ class Telemetry:
     quaternion: np.ndarray
     joint_position: np.ndarray
     joint_velocity: np.ndarray
+    wind_velocity: np.ndarray
+    com_air_velocity: np.ndarray
 
 
 class ChainModel:
@@ -204,9 +223,13 @@ class ChainModel:
         Which implementation of the right-hand side ``derivatives`` uses: the compiled one
         (:mod:`snake_glider_sim.model.fast`, default) or the NumPy reference in this module.
         They agree to round-off (tested).
+    wind : Wind, optional
+        The air the chain flies in (:class:`~snake_glider_sim.model.wind.Wind`; None: still
+        air). Stored as ``model.wind`` (always a Wind; assignable, e.g. to start a gust during
+        a run); ``derivatives(t, ...)`` evaluates it at t.
     """
 
-    def __init__(self, n_links, params=None, aerodynamics=True, backend="fast"):
+    def __init__(self, n_links, params=None, aerodynamics=True, backend="fast", wind=None):
         if backend not in BACKENDS:
             raise ModelInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
         self.backend = backend
@@ -241,6 +264,45 @@ class ChainModel:
         }
         # Reduced state of the linearisation (eq. 5): position and chi dropped.
         self.reduced_indices = reduced_indices(n)
+        self.wind = wind
+
+    @property
+    def wind(self):
+        """The :class:`~snake_glider_sim.model.wind.Wind` the chain flies in (inertial)."""
+        return self._wind
+
+    @wind.setter
+    def wind(self, value):
+        self._wind = Wind.coerce(value)
+
+    def air_relative_state(self, t, x):
+        """A copy of state ``x`` with the body velocity replaced by the velocity relative to
+        the air at time ``t`` (s), ``v - C w(t)``: what an air-data sensor measures, and what
+        the compiled torque law feeds back by default. Equal to x in still air."""
+        x = self.check_state(x).copy()
+        w = self._wind_body(x, t, self._wind)
+        if w is not None:
+            x[self.slices["velocity"]] -= w
+        return x
+
+    def _wind_body(self, x, t, wind):
+        """C w(t) (body components, m/s) at state x, or None in still air (NumPy)."""
+        if wind is None or wind.is_still:
+            return None
+        w = wind.velocity(float(t))
+        if not np.any(w):
+            return None
+        return body_from_inertial(*x[self.slices["euler"]]) @ w
+
+    @staticmethod
+    def _check_time(t):
+        try:
+            ok = np.isfinite(t) and np.ndim(t) == 0
+        except TypeError:
+            ok = False
+        if not ok:
+            raise ModelInputError(f"time t must be a finite number (s), got {t!r}")
+        return float(t)
 
     # ------------------------------------------------------------------ state helpers
     def make_state(self, position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
@@ -331,8 +393,12 @@ class ChainModel:
         centres = joints[:-1] - 0.5 * self.link_length * e
         return th, e, c, joints, centres
 
-    def _terms(self, phi, psi, v, omega, theta, theta_dot):
-        """Mass matrix M (N x N) and drift f (N) of equation (2), torques excluded."""
+    def _terms(self, phi, psi, v, omega, theta, theta_dot, wind_body=None):
+        """Mass matrix M (N x N) and drift f (N) of equation (2), torques excluded.
+
+        ``wind_body``: the wind velocity in body components, C w(t), m/s (None: still air);
+        the aerodynamics use the velocities relative to the air, the inertia terms the
+        inertial ones."""
         n = self.n
         m = self.link_mass
         th, e, c, _, G = self.shape_geometry(theta)
@@ -375,7 +441,8 @@ class ChainModel:
         force = m * (g_body[None, :] - acc_vp)
         moment = -np.einsum("jab,jb->ja", I_links, alpha_vp) - gyro
         if self.aerodynamics:
-            F_aero, T_aero = self._aero(e, c, vG, wj)
+            vG_air = vG if wind_body is None else vG - wind_body[None, :]
+            F_aero, T_aero = self._aero(e, c, vG_air, wj)
             force = force + F_aero
             moment = moment + T_aero
         f = np.einsum("jai,ja->i", Jv, force) + np.einsum("jai,ja->i", Jw, moment)
@@ -409,40 +476,50 @@ class ChainModel:
         return C.T @ x[s["velocity"]], euler_rates(phi, psi, x[s["omega"]])
 
     def derivatives(self, t, x, tau=None):
-        """dx/dt of the state for joint torques ``tau`` (length n-1, N m; None = zero).
+        """dx/dt of the state at time ``t`` (s) for joint torques ``tau`` (length n-1, N m;
+        None = zero).
 
-        Equations (2) and (3). ``t`` is unused (the plant is autonomous); it is there so the
-        method can be handed to ODE solvers.
+        Equations (2) and (3), the aerodynamics relative to the air: ``model.wind`` at t (the
+        plant depends on t only through the wind).
         """
+        t = self._check_time(t)
         x = self.check_state(x)
         tau = self.check_torque(tau)
-        return self._derivatives(x, tau)
+        return self._derivatives(x, tau, t, self._wind)
 
-    def _terms_at(self, x):
-        """M and f of equation (2) at state x (NumPy reference)."""
+    def _terms_at(self, x, t=0.0, wind=None):
+        """M and f of equation (2) at state x, time t in ``wind`` (NumPy reference; None:
+        still air)."""
         s = self.slices
         phi, psi, _ = x[s["euler"]]
         return self._terms(phi, psi, x[s["velocity"]], x[s["omega"]], x[s["theta"]],
-                           x[s["theta_dot"]])
+                           x[s["theta_dot"]], self._wind_body(x, t, wind))
 
     @staticmethod
     def _body_accelerations(M, f, theta_ddot):
         """d(v, omega)/dt for a prescribed shape: M11 a = f1 - M12 theta_ddot (eq. 8/10)."""
         return np.linalg.solve(M[:6, :6], f[:6] - M[:6, 6:] @ theta_ddot)
 
-    def _derivatives(self, x, tau):
+    @staticmethod
+    def _wind_array(wind):
+        return _STILL_ARRAY if wind is None else wind._array
+
+    def _derivatives(self, x, tau, t=0.0, wind=None):
+        """dx/dt (no checks) at time t in ``wind`` (a Wind; None: still air, as the fixed
+        point and the linearisation use it)."""
         if self.backend == "fast":
             from .fast import rhs_torque
 
             # Fresh C-contiguous writable float64 copies: the type the kernels were compiled
             # (and cached) for, whatever views or read-only arrays the caller hands in.
             return rhs_torque(self._plant, np.array(x, dtype=np.float64),
-                              np.array(tau, dtype=np.float64))
-        return self._derivatives_reference(x, tau)
+                              np.array(tau, dtype=np.float64), float(t),
+                              self._wind_array(wind))
+        return self._derivatives_reference(x, tau, t, wind)
 
-    def _derivatives_reference(self, x, tau):
+    def _derivatives_reference(self, x, tau, t=0.0, wind=None):
         s = self.slices
-        M, f = self._terms_at(x)
+        M, f = self._terms_at(x, t, wind)
         f[6:] += self.torque_map @ tau
         udot = np.linalg.solve(M, f)
         dx = np.empty_like(x)
@@ -453,30 +530,33 @@ class ChainModel:
         return dx
 
     def derivatives_prescribed(self, t, x, theta, theta_dot, theta_ddot):
-        """dx/dt with the shape prescribed (equations 8 to 10, kinematic undulation).
+        """dx/dt at time ``t`` (s) with the shape prescribed (equations 8 to 10, kinematic
+        undulation), in ``model.wind`` at t.
 
         The shape entries of ``x`` are replaced by ``theta`` and ``theta_dot``; the whole-body
         equations ``M11 d(v, omega)/dt = f1 - M12 theta_ddot`` give the body motion and the
         shape rows of dx/dt are ``theta_dot`` and ``theta_ddot``.
         """
+        t = self._check_time(t)
         x = self.check_state(x).copy()
         s = self.slices
         x[s["theta"]] = self._check_shape_vector(theta, "theta")
         x[s["theta_dot"]] = self._check_shape_vector(theta_dot, "theta_dot")
         theta_ddot = self._check_shape_vector(theta_ddot, "theta_ddot")
-        return self._derivatives_prescribed(x, theta_ddot)
+        return self._derivatives_prescribed(x, theta_ddot, t, self._wind)
 
-    def _derivatives_prescribed(self, x, theta_ddot):
+    def _derivatives_prescribed(self, x, theta_ddot, t=0.0, wind=None):
         if self.backend == "fast":
             from .fast import rhs_prescribed
 
             return rhs_prescribed(self._plant, np.array(x, dtype=np.float64),
-                                  np.array(theta_ddot, dtype=np.float64))
-        return self._derivatives_prescribed_reference(x, theta_ddot)
+                                  np.array(theta_ddot, dtype=np.float64), float(t),
+                                  self._wind_array(wind))
+        return self._derivatives_prescribed_reference(x, theta_ddot, t, wind)
 
-    def _derivatives_prescribed_reference(self, x, theta_ddot):
+    def _derivatives_prescribed_reference(self, x, theta_ddot, t=0.0, wind=None):
         s = self.slices
-        M, f = self._terms_at(x)
+        M, f = self._terms_at(x, t, wind)
         body = self._body_accelerations(M, f, theta_ddot)
         dx = np.empty_like(x)
         dx[s["position"]], dx[s["euler"]] = self._kinematic_rates(x)
@@ -485,11 +565,13 @@ class ChainModel:
         dx[s["theta_dot"]] = theta_ddot
         return dx
 
-    def prescribed_torque(self, x, theta_ddot):
-        """Joint torques (N m) that realise ``theta_ddot`` at state ``x`` (inverse dynamics)."""
+    def prescribed_torque(self, x, theta_ddot, t=0.0):
+        """Joint torques (N m) that realise ``theta_ddot`` at state ``x`` and time ``t`` (s),
+        in ``model.wind`` (inverse dynamics)."""
+        t = self._check_time(t)
         x = self.check_state(x)
         theta_ddot = self._check_shape_vector(theta_ddot, "theta_ddot")
-        M, f = self._terms_at(x)
+        M, f = self._terms_at(x, t, self._wind)
         body = self._body_accelerations(M, f, theta_ddot)
         gen = M[6:, :6] @ body + M[6:, 6:] @ theta_ddot - f[6:]
         return np.linalg.solve(self.torque_map, gen)
@@ -526,8 +608,10 @@ class ChainModel:
         """Shape angles theta_2..theta_n from joint angles (inverse of joint_positions)."""
         return np.cumsum(np.asarray(q, dtype=float))
 
-    def telemetry(self, x):
-        """Telemetry at state x (see :class:`Telemetry`)."""
+    def telemetry(self, x, t=0.0):
+        """Telemetry at state x and time ``t`` (s; only the wind depends on it), see
+        :class:`Telemetry`."""
+        t = self._check_time(t)
         x = self.check_state(x)
         s = self.slices
         phi, psi, chi = x[s["euler"]]
@@ -539,22 +623,25 @@ class ChainModel:
         Gdot = (self._W * theta_dot[None, :]) @ c[1:]
         vG = v[None, :] + _cross(omega, G) + Gdot
         wj = omega[None, :] + thd[:, None] * _Z[None, :]
+        w_body = self._wind_body(x, t, self._wind)
+        vA = vG if w_body is None else vG - w_body[None, :]   # relative to the air
         # Per-link angle of attack and sweep at the link centre.
-        u_c = np.einsum("ja,ja->j", vG, c)
-        u_b = vG[:, 2]
-        speed = np.linalg.norm(vG, axis=1)
+        u_c = np.einsum("ja,ja->j", vA, c)
+        u_b = vA[:, 2]
+        speed = np.linalg.norm(vA, axis=1)
         perp = np.sqrt(u_c ** 2 + u_b ** 2)
         aoa = np.degrees(np.arctan2(-u_b, np.abs(u_c)))
         with np.errstate(invalid="ignore", divide="ignore"):
             sweep = np.degrees(np.arccos(np.clip(np.where(speed > 0, perp / speed, 1.0), 0, 1)))
         if self.aerodynamics:
-            F, _ = self._aero(e, c, vG, wj)
+            F, _ = self._aero(e, c, vA, wj)
         else:
             F = np.zeros((self.n, 3))
         com_body = G.mean(axis=0)
         vcom_body = vG.mean(axis=0)
         R = C.T  # inertial from body
         vcom = R @ vcom_body
+        wind = self._wind.velocity(t)
         return Telemetry(
             link_points=x[s["position"]][None, :] + joints @ C,
             link_directions=e @ C,
@@ -568,6 +655,8 @@ class ChainModel:
             quaternion=quaternion_from_matrix(R),
             joint_position=self.joint_matrix @ theta,
             joint_velocity=self.joint_matrix @ theta_dot,
+            wind_velocity=wind,
+            com_air_velocity=vcom - wind,
         )
 
 

@@ -23,6 +23,12 @@ The constants come from :mod:`.plant` (the one description both statements of th
 use); this module imports nothing else of the model, so the reference never needs the compiled
 path to build itself.
 
+Wind (:mod:`.wind`): every kernel of the right-hand side takes the time ``t`` and the wind as
+a flat float64 array (:meth:`~snake_glider_sim.model.wind.Wind.to_array`; still air is
+``np.zeros(3)``); the aerodynamics use the strip velocity minus ``C w(t)``. In still air the
+only extra work is reading three zeros. The compiled torque law sees the body velocity
+relative to the air (``Control.air_feedback``, the default; see simulate's ``feedback``).
+
 Also here: the fixed-step classical RK4 of the ROS simulator, one whole publish period (any
 number of substeps) per call (:func:`rk4_period_torque`, :func:`rk4_period_prescribed`).
 
@@ -69,6 +75,55 @@ def _workspace(n):
 
 
 @njit(cache=True)
+def _wind_body(x, t, wind):
+    """Wind velocity at time ``t`` (s) in body components, ``C w(t)``, m/s, from the flat
+    encoding of :meth:`~snake_glider_sim.model.wind.Wind.to_array` (steady 3 floats, then 8
+    per gust: start, duration, peak, direction (3), length, encounter speed; the same
+    arithmetic as Wind.velocity). Still air returns zeros without touching the attitude."""
+    wx, wy, wz = wind[0], wind[1], wind[2]
+    for at in range(3, wind.size - 7, 8):
+        peak = wind[at + 2]
+        if peak == 0.0:
+            continue
+        s = (t - wind[at]) / wind[at + 1]
+        if s >= 0.0 and s <= 1.0:
+            w = 0.5 * peak * (1.0 - math.cos(2.0 * math.pi * s))
+            wx += w * wind[at + 3]
+            wy += w * wind[at + 4]
+            wz += w * wind[at + 5]
+    if wx == 0.0 and wy == 0.0 and wz == 0.0:
+        return 0.0, 0.0, 0.0
+    phi, psi, chi = x[3], x[4], x[5]
+    cf, sf = math.cos(phi), math.sin(phi)
+    cp, sp = math.cos(psi), math.sin(psi)
+    cc, sc = math.cos(chi), math.sin(chi)
+    # C = Rx(phi) Ry(psi) Rz(chi) (inertial -> body), rows times w.
+    bx = cp * cc * wx + cp * sc * wy - sp * wz
+    by = (sf * sp * cc - cf * sc) * wx + (sf * sp * sc + cf * cc) * wy + sf * cp * wz
+    bz = (cf * sp * cc + sf * sc) * wx + (cf * sp * sc - sf * cc) * wy + cf * cp * wz
+    return bx, by, bz
+
+
+@njit(cache=True)
+def wind_velocity(wind, t):
+    """Inertial wind velocity (3,), m/s, at time ``t`` from the flat encoding (the kernels'
+    statement of Wind.velocity; tested equal)."""
+    out = np.zeros(3)
+    out[0], out[1], out[2] = wind[0], wind[1], wind[2]
+    for at in range(3, wind.size - 7, 8):
+        peak = wind[at + 2]
+        if peak == 0.0:
+            continue
+        s = (t - wind[at]) / wind[at + 1]
+        if s >= 0.0 and s <= 1.0:
+            w = 0.5 * peak * (1.0 - math.cos(2.0 * math.pi * s))
+            out[0] += w * wind[at + 3]
+            out[1] += w * wind[at + 4]
+            out[2] += w * wind[at + 5]
+    return out
+
+
+@njit(cache=True)
 def _link_aero(p, vGx, vGy, vGz, wjx, wjy, wjz, ex, ey, cx, cy):
     """Blade elements of one link (section 2.1, eq. 1), body frame: the summed strip force
     (sFx, sFy, sFz), N, and the sum of eta times it (tFx, tFy, tFz), N m, from the centre
@@ -105,8 +160,10 @@ def _link_aero(p, vGx, vGy, vGz, wjx, wjy, wjz, ex, ey, cx, cy):
 
 
 @njit(cache=True)
-def _mass_and_drift(p, x, ws):
-    """Fill M (N x N) and f (N) of equation (2), joint torques excluded (cf. ChainModel._terms)."""
+def _mass_and_drift(p, x, ws, t, wind):
+    """Fill M (N x N) and f (N) of equation (2), joint torques excluded (cf. ChainModel._terms),
+    at time ``t`` (s) in the wind ``wind`` (flat encoding; the aerodynamics see the velocity
+    relative to the air, the inertia terms the inertial one)."""
     M, f, e, c, G, J, _ = ws
     n = p.n
     nj = n - 1
@@ -132,6 +189,9 @@ def _mass_and_drift(p, x, ws):
         sx += ct
         sy += st
 
+    wbx, wby, wbz = 0.0, 0.0, 0.0
+    if p.aerodynamics:
+        wbx, wby, wbz = _wind_body(x, t, wind)
     cp = math.cos(psi)
     gbx = p.gravity * math.sin(psi)
     gby = p.gravity * (-math.sin(phi) * cp)
@@ -214,8 +274,9 @@ def _mass_and_drift(p, x, ws):
         Fy = m * (gby - ay)
         Fz = m * (gbz - az)
         if p.aerodynamics:
-            sFx, sFy, sFz, tFx, tFy, tFz = _link_aero(p, vGx, vGy, vGz, wjx, wjy, wjz,
-                                                      ex, ey, cx, cy)
+            # Relative to the air: v_G - C w(t) (uniform wind: the same for every strip).
+            sFx, sFy, sFz, tFx, tFy, tFz = _link_aero(p, vGx - wbx, vGy - wby, vGz - wbz,
+                                                      wjx, wjy, wjz, ex, ey, cx, cy)
             Fx += sFx
             Fy += sFy
             Fz += sFz
@@ -280,12 +341,12 @@ def _kinematic_rates(x, dx):
 
 
 @njit(cache=True)
-def _rhs_torque(p, x, tau, dx, ws):
-    """dx/dt in torque mode (equations 2 and 3)."""
+def _rhs_torque(p, x, tau, dx, ws, t, wind):
+    """dx/dt in torque mode (equations 2 and 3) at time t (s) in the wind ``wind``."""
     M, f, _, _, _, _, u = ws
     n = p.n
     nj = n - 1
-    _mass_and_drift(p, x, ws)
+    _mass_and_drift(p, x, ws, t, wind)
     D = p.torque_map
     for k in range(nj):
         s = 0.0
@@ -303,11 +364,12 @@ def _rhs_torque(p, x, tau, dx, ws):
 
 
 @njit(cache=True)
-def _rhs_prescribed(p, x, theta_ddot, dx, ws):
-    """dx/dt with the shape prescribed: M11 d(v, omega)/dt = f1 - M12 theta_ddot (eq. 8, 10)."""
+def _rhs_prescribed(p, x, theta_ddot, dx, ws, t, wind):
+    """dx/dt with the shape prescribed: M11 d(v, omega)/dt = f1 - M12 theta_ddot (eq. 8, 10),
+    at time t (s) in the wind ``wind``."""
     M, f, _, _, _, _, u = ws
     nj = p.n - 1
-    _mass_and_drift(p, x, ws)
+    _mass_and_drift(p, x, ws, t, wind)
     for i in range(6):
         s = f[i]
         for k in range(nj):
@@ -323,41 +385,57 @@ def _rhs_prescribed(p, x, theta_ddot, dx, ws):
 
 
 @njit(cache=True)
-def rhs_torque(p, x, tau):
-    """dx/dt for one state in torque mode (no checks; see ChainModel.derivatives)."""
+def rhs_torque(p, x, tau, t, wind):
+    """dx/dt for one state in torque mode at time ``t`` (s) in the wind ``wind`` (flat
+    encoding, Wind.to_array; still air: np.zeros(3)). No checks; see ChainModel.derivatives."""
     dx = np.empty_like(x)
-    _rhs_torque(p, x, tau, dx, _workspace(p.n))
+    _rhs_torque(p, x, tau, dx, _workspace(p.n), t, wind)
     return dx
 
 
 @njit(cache=True)
-def rhs_prescribed(p, x, theta_ddot):
-    """dx/dt for one state with the shape prescribed (no checks)."""
+def rhs_prescribed(p, x, theta_ddot, t, wind):
+    """dx/dt for one state with the shape prescribed, at time t in the wind (no checks)."""
     dx = np.empty_like(x)
-    _rhs_prescribed(p, x, theta_ddot, dx, _workspace(p.n))
+    _rhs_prescribed(p, x, theta_ddot, dx, _workspace(p.n), t, wind)
     return dx
 
 
 @njit(cache=True)
-def rhs_torque_batch(p, X, T):
-    """dX/dt for a batch of states X (B, S) and torques T (B, n-1), one core: the cost of an
-    evaluation inside compiled code, without the Python call (the benchmark's figure)."""
+def rhs_torque_batch_wind(p, X, T, t, wind):
+    """dX/dt for a batch of states X (B, S) and torques T (B, n-1) at time t (s) in one wind
+    (flat encoding), one core."""
     out = np.empty_like(X)
     ws = _workspace(p.n)
     for b in range(X.shape[0]):
-        _rhs_torque(p, X[b], T[b], out[b], ws)
+        _rhs_torque(p, X[b], T[b], out[b], ws, t, wind)
     return out
 
 
 @njit(cache=True)
+def rhs_torque_batch(p, X, T):
+    """dX/dt for a batch of states X (B, S) and torques T (B, n-1) in still air, one core: the
+    cost of an evaluation inside compiled code, without the Python call (the benchmark's
+    figure)."""
+    return rhs_torque_batch_wind(p, X, T, 0.0, np.zeros(3))
+
+
+@njit(cache=True)
 def prescribed_torque(p, x, theta_ddot):
-    """Joint torques (N m) that realise ``theta_ddot`` at state ``x`` (inverse dynamics of
-    eq. 2 with eq. 8: M11 a = f1 - M12 theta_ddot, then D tau = M21 a + M22 theta_ddot - f2);
-    cf. ChainModel.prescribed_torque. No checks."""
+    """Joint torques (N m) that realise ``theta_ddot`` at state ``x`` in still air (see
+    :func:`prescribed_torque_wind`). No checks."""
+    return prescribed_torque_wind(p, x, theta_ddot, 0.0, np.zeros(3))
+
+
+@njit(cache=True)
+def prescribed_torque_wind(p, x, theta_ddot, t, wind):
+    """Joint torques (N m) that realise ``theta_ddot`` at state ``x`` at time t (s) in the
+    wind (inverse dynamics of eq. 2 with eq. 8: M11 a = f1 - M12 theta_ddot, then
+    D tau = M21 a + M22 theta_ddot - f2); cf. ChainModel.prescribed_torque. No checks."""
     ws = _workspace(p.n)
     M, f, _, _, _, _, u = ws
     nj = p.n - 1
-    _mass_and_drift(p, x, ws)
+    _mass_and_drift(p, x, ws, t, wind)
     M0 = M.copy()  # (the Cholesky solve overwrites M)
     rhs = np.empty(6)
     for i in range(6):
@@ -394,6 +472,12 @@ def output_layout(n_links):
 
 @njit(cache=True)
 def outputs(p, x, effort, out):
+    """:func:`outputs_wind` in still air (the layout and meaning of ``out`` are there)."""
+    return outputs_wind(p, x, effort, out, 0.0, np.zeros(3))
+
+
+@njit(cache=True)
+def outputs_wind(p, x, effort, out, t, wind):
     """What a state message carries, computed in one call (cf. ChainModel.telemetry, the
     reference, which the tests hold this equal to): into ``out`` (layout
     :func:`output_layout`): head position (m), orientation quaternion (x, y, z, w) of link 1,
@@ -402,7 +486,9 @@ def outputs(p, x, effort, out):
     joint angles and rates (q = L theta), ``effort`` (N m, copied), the n+1 joint positions
     (inertial), angle of attack and sweep at each link centre (rad) and the aerodynamic force
     on each link (inertial, N). Angles in radians. Returns False if any number is not finite
-    (``out`` is then not to be published)."""
+    (``out`` is then not to be published). At time ``t`` (s) in the wind ``wind`` (flat
+    encoding): angle of attack, sweep and aerodynamic force use the velocity relative to the
+    air; the velocities reported stay inertial."""
     n = p.n
     nj = n - 1
     l = p.link_length
@@ -422,6 +508,7 @@ def outputs(p, x, effort, out):
     o_aoa = o_pts + 3 * (n + 1)
     o_sw = o_aoa + n
     o_F = o_sw + n
+    wbx, wby, wbz = _wind_body(x, t, wind)
     for i in range(3):
         out[i] = x[i]
         out[7 + i] = x[3 + i]
@@ -463,16 +550,18 @@ def outputs(p, x, effort, out):
         vcx += vGx
         vcy += vGy
         vcz += vGz
-        u_c = vGx * cx + vGy * cy
-        u_b = vGz
-        speed = math.sqrt(vGx * vGx + vGy * vGy + vGz * vGz)
+        # Relative to the air.
+        aGx, aGy, aGz = vGx - wbx, vGy - wby, vGz - wbz
+        u_c = aGx * cx + aGy * cy
+        u_b = aGz
+        speed = math.sqrt(aGx * aGx + aGy * aGy + aGz * aGz)
         perp = math.sqrt(u_c * u_c + u_b * u_b)
         out[o_aoa + j] = math.atan2(-u_b, abs(u_c))
         ratio = perp / speed if speed > 0 else 1.0
         out[o_sw + j] = math.acos(min(1.0, max(0.0, ratio)))
         Fx, Fy, Fz = 0.0, 0.0, 0.0
         if p.aerodynamics:
-            Fx, Fy, Fz, _, _, _ = _link_aero(p, vGx, vGy, vGz, wx, wy, wz + thd_j,
+            Fx, Fy, Fz, _, _, _ = _link_aero(p, aGx, aGy, aGz, wx, wy, wz + thd_j,
                                              ex, ey, cx, cy)
         for i in range(3):  # F inertial = R F = C^T F
             out[o_F + 3 * j + i] = C[0, i] * Fx + C[1, i] * Fy + C[2, i] * Fz
@@ -532,6 +621,8 @@ Control = namedtuple("Control", [
     "amplitude",     # (B, n-1): alpha_u h, N m, of eq. (6)
     "omega",         # (B,): Omega_u, rad/s (torque undulation or gait)
     "wave_A", "wave_phase", "wave_link1",      # eq. (7): A, 2 pi j / n (j = 1..n), link 1 too
+    "wind",          # (B, L): each trajectory's wind, flat encoding (Wind.to_array, zero-padded)
+    "air_feedback",  # bool: the torque law sees the body velocity relative to the air
 ])
 
 
@@ -568,9 +659,21 @@ def _wave(ctl, b, t, nj, th, thd, thdd):
 
 @njit(cache=True)
 def _f(p, ctl, b, t, y, dy, ws, tau, ybuf, th, thd):
+    wind = ctl.wind[b]
     if ctl.mode == 0:
-        _torque(ctl, b, t, y, tau)
-        _rhs_torque(p, y, tau, dy, ws)
+        fed = y
+        if ctl.air_feedback:
+            wbx, wby, wbz = _wind_body(y, t, wind)
+            if wbx != 0.0 or wby != 0.0 or wbz != 0.0:
+                # What the law sees: v - C w(t), the velocity relative to the air.
+                for i in range(y.size):
+                    ybuf[i] = y[i]
+                ybuf[6] -= wbx
+                ybuf[7] -= wby
+                ybuf[8] -= wbz
+                fed = ybuf
+        _torque(ctl, b, t, fed, tau)
+        _rhs_torque(p, y, tau, dy, ws, t, wind)
     else:
         nj = p.n - 1
         for i in range(y.size):
@@ -579,7 +682,7 @@ def _f(p, ctl, b, t, y, dy, ws, tau, ybuf, th, thd):
         for k in range(nj):
             ybuf[12 + k] = th[k]
             ybuf[12 + nj + k] = thd[k]
-        _rhs_prescribed(p, ybuf, tau, dy, ws)
+        _rhs_prescribed(p, ybuf, tau, dy, ws, t, wind)
 
 
 # ---------------------------------------------------------------------------- Dormand-Prince
@@ -924,19 +1027,20 @@ def _all_finite(x):
 
 
 @njit(cache=True)
-def _rhs_either(p, y, prescribed, u, out, ws):
+def _rhs_either(p, y, prescribed, u, out, ws, t, wind):
     """The right-hand side of one of the two modes: ``u`` is the joint torque (N m) or, with
-    ``prescribed``, the held shape acceleration (rad/s^2)."""
+    ``prescribed``, the held shape acceleration (rad/s^2); at time t in the wind."""
     if prescribed:
-        _rhs_prescribed(p, y, u, out, ws)
+        _rhs_prescribed(p, y, u, out, ws, t, wind)
     else:
-        _rhs_torque(p, y, u, out, ws)
+        _rhs_torque(p, y, u, out, ws, t, wind)
 
 
 @njit(cache=True)
-def _rk4_period(p, y, prescribed, u, dt, n_sub):
-    """``n_sub`` classical RK4 steps of ``dt`` s from ``y`` (changed in place) with ``u``
-    held; the substeps done (fewer than n_sub if a step gave a non-finite state: ``y`` is
+def _rk4_period(p, y, prescribed, u, dt, n_sub, t0, wind):
+    """``n_sub`` classical RK4 steps of ``dt`` s from ``y`` at time ``t0`` (changed in place)
+    with ``u`` held (the wind is not held: it is part of the plant, evaluated at the stage
+    times); the substeps done (fewer than n_sub if a step gave a non-finite state: ``y`` is
     then the last finite one)."""
     ws = _workspace(p.n)
     S = y.size
@@ -944,13 +1048,14 @@ def _rk4_period(p, y, prescribed, u, dt, n_sub):
     ys, y_new = np.empty(S), np.empty(S)
     half = 0.5 * dt
     for step in range(n_sub):
-        _rhs_either(p, y, prescribed, u, k1, ws)
+        t = t0 + step * dt
+        _rhs_either(p, y, prescribed, u, k1, ws, t, wind)
         _axpy(y, half, k1, ys)
-        _rhs_either(p, ys, prescribed, u, k2, ws)
+        _rhs_either(p, ys, prescribed, u, k2, ws, t + half, wind)
         _axpy(y, half, k2, ys)
-        _rhs_either(p, ys, prescribed, u, k3, ws)
+        _rhs_either(p, ys, prescribed, u, k3, ws, t + half, wind)
         _axpy(y, dt, k3, ys)
-        _rhs_either(p, ys, prescribed, u, k4, ws)
+        _rhs_either(p, ys, prescribed, u, k4, ws, t + dt, wind)
         _rk4_combine(y, k1, k2, k3, k4, dt, y_new)
         if not _all_finite(y_new):
             return step
@@ -959,48 +1064,61 @@ def _rk4_period(p, y, prescribed, u, dt, n_sub):
 
 
 @njit(cache=True)
-def rk4_period_torque(p, x, tau, dt, n_sub):
-    """``n_sub`` RK4 steps of ``dt`` s from state ``x`` with joint torques ``tau`` (N m) held
-    (eq. 2 and 3). Returns (new state, substeps done): fewer than n_sub if a step gave a
-    non-finite state (the returned state is then the last finite one)."""
+def rk4_period_torque(p, x, tau, dt, n_sub, t0, wind):
+    """``n_sub`` RK4 steps of ``dt`` s from state ``x`` at time ``t0`` (s) with joint torques
+    ``tau`` (N m) held (eq. 2 and 3), in the wind ``wind`` (flat encoding). Returns (new
+    state, substeps done): fewer than n_sub if a step gave a non-finite state (the returned
+    state is then the last finite one)."""
     y = x.copy()
-    return y, _rk4_period(p, y, False, tau, dt, n_sub)
+    return y, _rk4_period(p, y, False, tau, dt, n_sub, t0, wind)
 
 
 @njit(cache=True)
-def rk4_period_prescribed(p, x, theta, theta_dot, theta_ddot, dt, n_sub):
-    """``n_sub`` RK4 steps of ``dt`` s with the shape prescribed (eq. 8 to 10): the shape
-    entries of ``x`` start at (theta, theta_dot) and follow the held shape acceleration
-    ``theta_ddot`` (rad/s^2). Returns (new state, substeps done), as rk4_period_torque."""
+def rk4_period_prescribed(p, x, theta, theta_dot, theta_ddot, dt, n_sub, t0, wind):
+    """``n_sub`` RK4 steps of ``dt`` s from time ``t0`` with the shape prescribed (eq. 8 to
+    10): the shape entries of ``x`` start at (theta, theta_dot) and follow the held shape
+    acceleration ``theta_ddot`` (rad/s^2). Returns (new state, substeps done), as
+    rk4_period_torque."""
     nj = p.n - 1
     y = x.copy()
     for k in range(nj):
         y[12 + k] = theta[k]
         y[12 + nj + k] = theta_dot[k]
-    return y, _rk4_period(p, y, True, theta_ddot, dt, n_sub)
+    return y, _rk4_period(p, y, True, theta_ddot, dt, n_sub, t0, wind)
 
 
 def warm_up():
-    """Compile (or load from the on-disk cache) every kernel, for n = 3."""
+    """Compile (or load from the on-disk cache) every kernel, for n = 3 (still air and a
+    wind with a gust: the same compiled code, the wind is an array argument)."""
     p = describe(3)
     x = np.zeros(12 + 2 * 2)
     x[6] = 1.0
     z = np.zeros(2)
-    rhs_torque(p, x, z)
-    rhs_prescribed(p, x, z)
+    still = np.zeros(3)
+    gusty = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 1.0, 0.0, 9.0, 9.0])
+    for wind in (still, gusty):
+        rhs_torque(p, x, z, 0.5, wind)
+        rhs_prescribed(p, x, z, 0.5, wind)
+        rhs_torque_batch_wind(p, x[None, :], np.zeros((1, 2)), 0.5, wind)
+        rk4_period_torque(p, x, z, 1e-3, 1, 0.5, wind)
+        prescribed_torque_wind(p, x, z, 0.5, wind)
+        outputs_wind(p, x, z, np.zeros(22 + 5 * 2 + 3 * 4 + 2 * 3 + 3 * 3), 0.5, wind)
+        rk4_period_prescribed(p, x, z, z.copy(), z.copy(), 1e-3, 1, 0.5, wind)
+        wind_velocity(wind, 0.5)
     rhs_torque_batch(p, x[None, :], np.zeros((1, 2)))
-    rk4_period_torque(p, x, z, 1e-3, 1)
     prescribed_torque(p, x, z)
     outputs(p, x, z, np.zeros(22 + 5 * 2 + 3 * 4 + 2 * 3 + 3 * 3))
-    rk4_period_prescribed(p, x, z, z.copy(), z.copy(), 1e-3, 1)
     for mode in (0, 1):
-        ctl = passive_control(3, 1, mode=mode)
-        run_batch(p, ctl, x[None, :], 0.01, 1e-6, 1e-8, np.radians(80.0), True,
-                  np.array([0.0]))
+        for air in (True, False):
+            ctl = passive_control(3, 1, mode=mode)._replace(wind=gusty[None, :],
+                                                             air_feedback=air)
+            run_batch(p, ctl, x[None, :], 0.01, 1e-6, 1e-8, np.radians(80.0), True,
+                      np.array([0.0]))
 
 
 def passive_control(n_links, batch_size, mode=0):
-    """A Control with zero gains (mode 0) or a zero-amplitude wave (mode 1)."""
+    """A Control with zero gains (mode 0) or a zero-amplitude wave (mode 1), in still air
+    (``wind`` zeros (B, 3)), the law fed the air-relative velocity."""
     nj = n_links - 1
     idx = reduced_indices(n_links)
     nr = idx.size
@@ -1008,7 +1126,8 @@ def passive_control(n_links, batch_size, mode=0):
         mode=int(mode), K=np.zeros((nj, nr)), reduced_indices=idx,
         xr_e=np.zeros(nr), tau_e=np.zeros(nj), amplitude=np.zeros((batch_size, nj)),
         omega=np.zeros(batch_size), wave_A=0.0,
-        wave_phase=2.0 * np.pi * np.arange(1, n_links + 1) / n_links, wave_link1=False)
+        wave_phase=2.0 * np.pi * np.arange(1, n_links + 1) / n_links, wave_link1=False,
+        wind=np.zeros((batch_size, 3)), air_feedback=True)
 
 
 def run_batch(p, ctl, X0, t_final, rtol, atol, limit, stop_on_divergence, t_samples):

@@ -5,6 +5,16 @@ integration stops there (at t = 0 for an initial state already at or past the li
 phi_i = 90 deg on figure 4's grid). Tolerances: scipy's RK45 (Dormand-Prince 5(4)) with rtol = 1e-6,
 atol = 1e-8 by default (the LQR closed loop's fastest poles are a few hundred 1/s with the
 default weights, so an explicit method is efficient).
+
+Wind: every integrator here flies the model in ``model.wind`` (:mod:`.wind`), evaluated at
+the integrator's time (which starts at 0, or ``t0`` for the fixed-step RK4);
+:func:`simulate_batch` also takes one wind per trajectory (``winds=``). Controllers see the
+state with the body velocity relative to the air, ``v - C w(t)`` (``feedback="air"``, the
+default: an LQR about a fixed point, which is an equilibrium relative to the air, then does
+not fight a steady wind) or the inertial one (``feedback="inertial"``); identical in still
+air. The adaptive integrators do not stop at a gust's edges (the 1-cosine profile is
+continuous with its slope, so the step control sees it coming); a gust much shorter than the
+step size in calm flight (tens of ms) may be under-resolved.
 """
 from __future__ import annotations
 
@@ -14,6 +24,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .errors import ModelInputError
+from .wind import Wind, stack_arrays
 
 #: Stability criterion of the paper: diverged if |phi| or |psi| reaches this (deg).
 DIVERGENCE_ANGLE_DEG = 80.0
@@ -53,6 +64,13 @@ def initial_state(model, fixed_point, phi_i_deg=0.0, psi_i_deg=0.0, velocity_dev
 
 #: Choices of :func:`simulate`'s ``integrator``.
 INTEGRATORS = ("auto", "compiled", "scipy")
+#: Choices of ``feedback``: what velocity a controller is given (see the module docstring).
+FEEDBACKS = ("air", "inertial")
+
+
+def _check_feedback(feedback):
+    if feedback not in FEEDBACKS:
+        raise ModelInputError(f"feedback must be one of {FEEDBACKS}, got {feedback!r}")
 
 
 def _sample_times(t_final, output_dt):
@@ -72,13 +90,14 @@ def _check_run(t_final, output_dt, rtol, atol, divergence_deg):
 
 
 def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=None,
-                     frequency_hz=None):
+                     frequency_hz=None, winds=None, feedback="air"):
     """The :class:`~snake_glider_sim.model.fast.Control` that runs ``controller`` or ``gait``
     inside the compiled integrator, or None if it cannot (any other callable).
 
     ``amplitude`` (normalised, eq. 6 and appendix) and ``frequency_hz`` may be given per
     trajectory (arrays of ``batch_size``) to override those of an LQR ``controller``;
-    ``frequency_hz`` also overrides a gait's frequency.
+    ``frequency_hz`` also overrides a gait's frequency. ``winds``: one Wind per trajectory
+    (None: ``model.wind`` for all). ``feedback``: "air" or "inertial" (module docstring).
     """
     from .fast import passive_control
     from .gait import TravellingWaveGait
@@ -98,7 +117,13 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
             raise ModelInputError(f"{name} must be finite and >= 0, got {arr[~(arr >= 0)][:3]}")
         return np.ascontiguousarray(arr)
 
-    base = passive_control(model.n, batch_size, mode=0 if gait is None else 1)
+    _check_feedback(feedback)
+    if winds is None:
+        wind = np.ascontiguousarray(np.tile(model.wind._array, (batch_size, 1)))
+    else:
+        wind = np.ascontiguousarray(stack_arrays(winds, batch_size), dtype=np.float64)
+    base = passive_control(model.n, batch_size, mode=0 if gait is None else 1)._replace(
+        wind=wind, air_feedback=feedback == "air")
     if gait is not None:
         if not isinstance(gait, TravellingWaveGait) or gait.n_links != model.n:
             return None
@@ -147,7 +172,8 @@ class BatchResult:
 
 def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
                    amplitude=None, frequency_hz=None, rtol=1e-6, atol=1e-8, output_dt=None,
-                   divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True):
+                   divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True, winds=None,
+                   feedback="air"):
     """Integrate many trajectories at once with the compiled integrator, on all cores.
 
     The same Dormand-Prince 5(4) steps as :func:`simulate` (scipy's RK45 algorithm, per
@@ -164,6 +190,12 @@ def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=N
         its frequency).
     output_dt : float, s, optional. Sample the trajectories every output_dt (memory: B x k x
         state_size floats); None keeps only the final states.
+    winds : sequence of Wind (or None for still air), one per initial state, optional.
+        Each trajectory's wind (a gust sweep in one parallel call); None: ``model.wind`` for
+        all.
+    feedback : {"air", "inertial"}
+        The body velocity the controller's law is given: relative to the air (default) or
+        to the ground. Identical in still air.
     """
     from .fast import run_batch
 
@@ -180,7 +212,8 @@ def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=N
     if not np.all(np.isfinite(X0)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(X0), axis=1))[0])
         raise ModelInputError(f"initial state {bad} contains NaN or infinite values")
-    ctl = compiled_control(model, controller, gait, X0.shape[0], amplitude, frequency_hz)
+    ctl = compiled_control(model, controller, gait, X0.shape[0], amplitude, frequency_hz,
+                           winds, feedback)
     if ctl is None:
         raise ModelInputError("simulate_batch runs LQRController controllers and "
                               "TravellingWaveGait gaits for this model; use simulate() for "
@@ -219,7 +252,8 @@ def _overwrite_shape(model, gait, t, x, frequency_hz):
 
 def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
              method="RK45", rtol=1e-6, atol=1e-8, max_step=np.inf, output_dt=0.01,
-             divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True, integrator="auto"):
+             divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True, integrator="auto",
+             feedback="air"):
     """Integrate the chain from ``x0`` for ``t_final`` seconds.
 
     Parameters
@@ -238,6 +272,10 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
         ``method="RK45"`` and no ``max_step``); "scipy" calls ``solve_ivp`` with the model's
         right-hand side; "auto" picks "compiled" where it applies and the model's backend is
         "fast".
+    feedback : {"air", "inertial"}
+        The state a controller is given: with the body velocity relative to the air
+        (``model.air_relative_state``, default) or the inertial one. The trajectory's x is
+        always inertial. The wind is ``model.wind``.
     """
     if controller is not None and gait is not None:
         raise ModelInputError("simulate: give either a controller (torque mode) or a gait "
@@ -245,8 +283,10 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
     if integrator not in INTEGRATORS:
         raise ModelInputError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     _check_run(t_final, output_dt, rtol, atol, divergence_deg)
+    _check_feedback(feedback)
     x0 = model.check_state(x0, "initial state").copy()
     s = model.slices
+    wind = None if model.wind.is_still else model.wind
     compiled_ok = (method == "RK45" and not np.isfinite(max_step)
                    and compiled_control(model, controller, gait) is not None)
     if integrator == "compiled" and not compiled_ok:
@@ -255,7 +295,7 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
     if integrator == "compiled" or (integrator == "auto" and compiled_ok
                                     and model.backend == "fast"):
         return _simulate_compiled(model, x0, t_final, controller, gait, rtol, atol, output_dt,
-                                  divergence_deg, stop_on_divergence)
+                                  divergence_deg, stop_on_divergence, feedback)
     if gait is not None:
         th, thd, _ = gait(0.0)
         x0[s["theta"]], x0[s["theta_dot"]] = th, thd
@@ -264,22 +304,25 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
             th, thd, thdd = gait(t)
             x = x.copy()
             x[s["theta"]], x[s["theta_dot"]] = th, thd
-            return model._derivatives_prescribed(x, np.asarray(thdd, dtype=float))
+            return model._derivatives_prescribed(x, np.asarray(thdd, dtype=float), t, wind)
     elif controller is not None:
+        seen = _controller_view(model, feedback)
+
         def rhs(t, x):
-            return model._derivatives(x, model.check_torque(controller(t, x)))
+            return model._derivatives(x, model.check_torque(controller(t, seen(t, x))), t,
+                                      wind)
     else:
         zero = np.zeros(model.n_joints)
 
         def rhs(t, x):
-            return model._derivatives(x, zero)
+            return model._derivatives(x, zero, t, wind)
 
     limit = np.radians(divergence_deg)
     if stop_on_divergence and max(abs(x0[3]), abs(x0[4])) >= limit:
         # Starts at or past the limit: it has reached it at t = 0 (no crossing to find).
         return Trajectory(t=np.zeros(1), x=x0[None, :],
                           tau=_applied_torque(model, np.zeros(1), x0[None, :].copy(),
-                                              controller, gait),
+                                              controller, gait, feedback),
                           diverged=True, divergence_time=0.0,
                           message="The initial state is past the divergence limit.", nfev=0)
 
@@ -308,12 +351,19 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
         x = np.vstack([x, sol.y_events[k][0]])
     if sol.status == -1:
         raise ModelInputError(f"integration failed: {sol.message}")
-    return Trajectory(t=t, x=x, tau=_applied_torque(model, t, x, controller, gait),
+    return Trajectory(t=t, x=x, tau=_applied_torque(model, t, x, controller, gait, feedback),
                       diverged=diverged, divergence_time=t_div, message=sol.message,
                       nfev=int(sol.nfev))
 
 
-def _applied_torque(model, t, x, controller, gait):
+def _controller_view(model, feedback):
+    """(t, x) -> the state a controller is given (see the module docstring)."""
+    if feedback == "inertial" or model.wind.is_still:
+        return lambda t, x: x
+    return model.air_relative_state
+
+
+def _applied_torque(model, t, x, controller, gait, feedback="air"):
     """Joint torques along a trajectory (for a gait: those that realise it; x is updated to
     the gait's exact shape)."""
     s = model.slices
@@ -322,18 +372,19 @@ def _applied_torque(model, t, x, controller, gait):
         for i, ti in enumerate(t):
             th, thd, thdd = gait(ti)
             x[i, s["theta"]], x[i, s["theta_dot"]] = th, thd
-            tau[i] = model.prescribed_torque(x[i], thdd)
+            tau[i] = model.prescribed_torque(x[i], thdd, t=ti)
         return tau
     if controller is not None:
-        return np.array([controller(ti, xi) for ti, xi in zip(t, x)])
+        seen = _controller_view(model, feedback)
+        return np.array([controller(ti, seen(ti, xi)) for ti, xi in zip(t, x)])
     return np.zeros((t.size, model.n_joints))
 
 
 def _simulate_compiled(model, x0, t_final, controller, gait, rtol, atol, output_dt,
-                       divergence_deg, stop_on_divergence):
+                       divergence_deg, stop_on_divergence, feedback="air"):
     r = simulate_batch(model, x0[None, :], t_final, controller, gait, rtol=rtol, atol=atol,
                        output_dt=output_dt, divergence_deg=divergence_deg,
-                       stop_on_divergence=stop_on_divergence)
+                       stop_on_divergence=stop_on_divergence, feedback=feedback)
     keep = np.isfinite(r.x[0, :, 0])
     t, x = r.t[keep], r.x[0, keep]
     diverged = bool(r.diverged[0])
@@ -343,7 +394,7 @@ def _simulate_compiled(model, x0, t_final, controller, gait, rtol, atol, output_
         x = np.vstack([x, r.x_final[0]])
     message = ("A termination event occurred." if diverged and stop_on_divergence
                else "The solver successfully reached the end of the integration interval.")
-    return Trajectory(t=t, x=x, tau=_applied_torque(model, t, x, controller, gait),
+    return Trajectory(t=t, x=x, tau=_applied_torque(model, t, x, controller, gait, feedback),
                       diverged=diverged, divergence_time=t_div, message=message,
                       nfev=int(r.nfev[0]))
 
@@ -389,20 +440,26 @@ def passive_initial_state(model, gait, forward_speed=8.0, sinking_speed=3.0,
     return model.make_state(velocity=v_head, theta=theta, theta_dot=theta_dot)
 
 
-def rk4_step(model, x, dt, tau=None, shape=None):
-    """One classical Runge-Kutta step of length ``dt`` (s), for fixed-rate simulators.
+def rk4_step(model, x, dt, tau=None, shape=None, t0=0.0):
+    """One classical Runge-Kutta step of length ``dt`` (s) from time ``t0`` (s), for
+    fixed-rate simulators.
 
     Torque mode: ``tau`` (held constant over the step, zero-order hold). Prescribed-shape
     mode: ``shape = (theta, theta_dot, theta_ddot)`` at the start of the step, held as a
     constant shape acceleration over the step (the shape entries of the result follow it).
-    Returns the new state; raises ModelInputError on bad input.
+    The wind (``model.wind``) is not held: it is evaluated at the stage times t0, t0 + dt/2,
+    t0 + dt. Returns the new state; raises ModelInputError on bad input.
     """
     x = model.check_state(x)
+    t0 = model._check_time(t0)
+    wind = None if model.wind.is_still else model.wind
+    half = 0.5 * dt
+    times = (t0, t0 + half, t0 + half, t0 + dt)
     if shape is None:
         tau = model.check_torque(tau)
 
-        def f(y):
-            return model._derivatives(y, tau)
+        def f(y, t):
+            return model._derivatives(y, tau, t, wind)
     else:
         th, thd, thdd = (model._check_shape_vector(v, name) for v, name in
                          zip(shape, ("theta", "theta_dot", "theta_ddot")))
@@ -410,18 +467,19 @@ def rk4_step(model, x, dt, tau=None, shape=None):
         s = model.slices
         x[s["theta"]], x[s["theta_dot"]] = th, thd
 
-        def f(y):
-            return model._derivatives_prescribed(y, thdd)
-    k1 = f(x)
-    k2 = f(x + 0.5 * dt * k1)
-    k3 = f(x + 0.5 * dt * k2)
-    k4 = f(x + dt * k3)
+        def f(y, t):
+            return model._derivatives_prescribed(y, thdd, t, wind)
+    k1 = f(x, times[0])
+    k2 = f(x + 0.5 * dt * k1, times[1])
+    k3 = f(x + 0.5 * dt * k2, times[2])
+    k4 = f(x + dt * k3, times[3])
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def rk4_period(model, x, dt, n_sub, tau=None, shape=None):
+def rk4_period(model, x, dt, n_sub, tau=None, shape=None, t0=0.0):
     """``n_sub`` steps of :func:`rk4_step` (each ``dt`` s, the input held), in one compiled
     call for the "fast" backend: what a fixed-rate simulator does per publish period.
+    Step k starts at time ``t0 + k dt`` (s); the wind is ``model.wind`` at the stage times.
 
     Torque mode: ``tau`` (N m). Prescribed-shape mode: ``shape = (theta, theta_dot,
     theta_ddot)`` at the start of the period, the shape acceleration held. Returns
@@ -431,7 +489,7 @@ def rk4_period(model, x, dt, n_sub, tau=None, shape=None):
     """
     if model.backend != "fast":
         for k in range(n_sub):
-            y = rk4_step(model, x, dt, tau=tau, shape=shape)
+            y = rk4_step(model, x, dt, tau=tau, shape=shape, t0=t0 + k * dt)
             if not np.all(np.isfinite(y)):
                 return x, k
             x = y
@@ -442,9 +500,11 @@ def rk4_period(model, x, dt, n_sub, tau=None, shape=None):
     from .fast import rk4_period_prescribed, rk4_period_torque
 
     f64 = np.ascontiguousarray
+    wind = model.wind._array
     if shape is None:
         return rk4_period_torque(model._plant, f64(x, dtype=np.float64),
-                                 f64(tau, dtype=np.float64), float(dt), int(n_sub))
+                                 f64(tau, dtype=np.float64), float(dt), int(n_sub), float(t0),
+                                 wind)
     th, thd, thdd = (f64(v, dtype=np.float64) for v in shape)
     return rk4_period_prescribed(model._plant, f64(x, dtype=np.float64), th, thd, thdd,
-                                 float(dt), int(n_sub))
+                                 float(dt), int(n_sub), float(t0), wind)
