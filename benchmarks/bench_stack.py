@@ -325,6 +325,66 @@ common.spin_until_shutdown(node)
 """
 
 
+SINK = r"""
+import sys
+from snake_glider_sim.nodes import common
+import rclpy
+from rclpy.node import Node
+from snake_glider_msgs.msg import ChainState
+rclpy.init()
+node = Node("sink" + sys.argv[1])
+for k in range(int(sys.argv[1]), FANOUT_MAX + 1):  # topic fan_k: sinks 1..k read it
+    node.create_subscription(ChainState, f"fan_{k}", lambda raw: None, 1000, raw=True)
+common.spin_until_shutdown(node)
+"""
+#: Readers in the fan-out measurement: topic fan_k has k of them (sink processes 1..k).
+FANOUT_MAX = 4
+
+
+def fanout(node, ex, raw, quick):
+    """What one more reader of a topic costs: mean wall time of the publisher's publish()
+    (synchronous in Fast DDS: it hands the sample to every matched reader before it returns)
+    for 0..FANOUT_MAX reader processes, and the readers' CPU time per message received."""
+    sinks = [subprocess.Popen([sys.executable, "-c", SINK.replace("FANOUT_MAX", str(FANOUT_MAX)),
+                               str(i)], env=dict(os.environ), cwd=REPO,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+             for i in range(1, FANOUT_MAX + 1)]
+    from snake_glider_msgs.msg import ChainState
+
+    sampler = CpuSampler.__new__(CpuSampler)  # (only its /proc reader)
+    try:
+        pubs = [node.create_publisher(ChainState, f"fan_{k}", 1000)
+                for k in range(FANOUT_MAX + 1)]
+        t0 = time.monotonic()
+        while any(p.get_subscription_count() < k for k, p in enumerate(pubs)) and \
+                time.monotonic() - t0 < 30:
+            ex.spin_once(timeout_sec=0.05)
+        count = 500 if quick else 3000
+        out = {}
+        for k, pub in enumerate(pubs):
+            cpu0 = sum(sampler._cpu(p.pid)[0] for p in sinks)
+            times = []
+            for _ in range(count):
+                t = time.perf_counter()
+                pub.publish(raw)
+                times.append(time.perf_counter() - t)
+                time.sleep(0.001)  # ~1 kHz: the readers keep up, as in the stack
+            time.sleep(0.3)
+            cpu1 = sum(sampler._cpu(p.pid)[0] for p in sinks)
+            out[k] = dict(publish_us=float(np.mean(times[20:]) * 1e6),
+                          receive_us=(cpu1 - cpu0) / (count * k) * 1e6 if k else 0.0)
+        return out
+    finally:
+        for p in sinks:
+            p.send_signal(signal.SIGINT)
+        for p in sinks:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
 def round_trip_case(quick, domain=174):
     """State-sized raw message there and back between two processes (SingleThreadedExecutor,
     as the nodes spin)."""
@@ -370,6 +430,8 @@ def round_trip_case(quick, domain=174):
             r = np.array(rtts[10:]) * 1e6
             results[n] = dict(bytes=len(raw), p50=np.percentile(r, 50), p99=np.percentile(r, 99),
                               mean=r.mean(), lost=len(range(300 if quick else 2000)) - len(rtts))
+            if n == 3:
+                results["fanout"] = fanout(node, ex, raw, quick)
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
@@ -442,8 +504,16 @@ def main():
     print("| message | bytes | p50 | p99 | mean | lost |")
     print("| --- | --- | --- | --- | --- | --- |")
     for n, r in rt.items():
-        print(f"| ChainState n = {n} | {r['bytes']} | {r['p50']:.0f} | {r['p99']:.0f} | "
-              f"{r['mean']:.0f} | {r['lost']} |")
+        if n != "fanout":
+            print(f"| ChainState n = {n} | {r['bytes']} | {r['p50']:.0f} | {r['p99']:.0f} | "
+                  f"{r['mean']:.0f} | {r['lost']} |")
+    print()
+    print("What each reader of a topic costs (ChainState n = 3, raw, ~1 kHz; Fast DDS delivers "
+          "synchronously inside publish()), microseconds")
+    print("| reader processes | publisher: publish() | each reader: CPU per message |")
+    print("| --- | --- | --- |")
+    for k, r in rt["fanout"].items():
+        print(f"| {k} | {r['publish_us']:.0f} | {r['receive_us']:.0f} |")
     print()
     t = real["timing"]
     wall_rate = 1e6 / t["period"] if t else float("nan")

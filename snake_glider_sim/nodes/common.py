@@ -46,6 +46,28 @@ def msg_to_time(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def state_header(cdr):
+    """``(sec, nanosec, status, step)`` of a serialised snake_glider_msgs/ChainState, read
+    straight from its CDR bytes (no deserialisation: what a node that only watches the time
+    or forwards bytes needs), or None when the bytes cannot be a ChainState.
+
+    Layout after the 4-byte encapsulation header (alignment counted from its end): Header
+    (stamp: int32 sec, uint32 nanosec; frame_id: uint32 length + bytes), uint8 status, then
+    uint64 step aligned to 8 bytes.
+    """
+    import struct
+
+    if len(cdr) < 16 or cdr[0] != 0 or cdr[1] not in (0, 1):
+        return None
+    endian = "<" if cdr[1] == 1 else ">"
+    sec, nanosec, length = struct.unpack_from(endian + "iII", cdr, 4)
+    pos = 16 + length  # status
+    step_at = 4 + ((pos + 1 - 4 + 7) // 8) * 8
+    if step_at + 8 > len(cdr):
+        return None
+    return sec, nanosec, cdr[pos], struct.unpack_from(endian + "Q", cdr, step_at)[0]
+
+
 def state_from_msg(model, msg):
     """The model's state vector from a snake_glider_msgs/ChainState (raises on mismatch)."""
     from snake_glider_sim.model import ModelInputError

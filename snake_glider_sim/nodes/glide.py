@@ -218,6 +218,8 @@ def _bag_paths(output, controller, n_links, overwrite):
 
 #: What the sim logs once it is ready (before its first state).
 _SIM_READY = "sim: n_links="
+#: glide's watch on the states: reliable (it must see the last one), the newest 500 kept.
+MONITOR_QOS_DEPTH = 500
 
 
 def _log_text(path):
@@ -306,7 +308,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     last = {}
     ok = False
     failure = None
-    ctx = node = executor = None
+    ctx = node = None
     try:
         try:
             phase("starting the nodes")
@@ -330,7 +332,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
             import rclpy
             from rclpy.context import Context
-            from rclpy.executors import SingleThreadedExecutor
+            from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
             from rclpy.node import Node
             from rclpy.signals import SignalHandlerOptions
             from snake_glider_msgs.msg import ChainState
@@ -340,22 +342,42 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             ctx = Context()
             rclpy.init(args=[], context=ctx, domain_id=domain,
                        signal_handler_options=SignalHandlerOptions.NO)
-            node = Node("glide_monitor", namespace=namespace or "/", context=ctx)
-            node.create_subscription(ChainState, STATE_TOPIC,
-                                     lambda m: last.__setitem__("msg", m), 100)
-            executor = SingleThreadedExecutor(context=ctx)
-            executor.add_node(node)
+            node = Node("glide_monitor", namespace=namespace or "/", context=ctx,
+                        start_parameter_services=False)
+            # Raw and not spun: the states wait in the reader's queue (KEEP_LAST, the
+            # newest kept) and the loop below takes them ten times a second, reading only
+            # the stamp and status from the bytes; the last one is deserialised at the end.
+            # (One callback per state cost this process ~1 ms per period, a quarter of the
+            # stack's CPU time in lockstep: benchmarks/bench_stack.py.)
+            state_sub = node.create_subscription(
+                ChainState, STATE_TOPIC, lambda m: None, QoSProfile(
+                    history=HistoryPolicy.KEEP_LAST, depth=MONITOR_QOS_DEPTH,
+                    reliability=ReliabilityPolicy.RELIABLE), raw=True)
             state_topic = node.resolve_topic_name(STATE_TOPIC)
+
+            def take_states():
+                """Drain the queue: (sec, nanosec, status) of the newest state, or None."""
+                newest = None
+                for _ in range(MONITOR_QOS_DEPTH):
+                    with state_sub.handle:
+                        got = state_sub.handle.take_message(state_sub.msg_type, True)
+                    if got is None:
+                        break
+                    header = common.state_header(got[0])
+                    if header is not None:
+                        newest, last["raw"] = header, got[0]
+                return newest
             next_graph_check, sim_up, ours = 0.0, False, False
             # (a diverged or failed sim freezes: its time will not reach the duration)
             ended = {ChainState.STATUS_DIVERGED, ChainState.STATUS_FAILED}
             phase("the glide")
             t0 = time.monotonic()
             while time.monotonic() - t0 < timeout_s:
-                executor.spin_once(timeout_sec=0.1)
-                msg = last.get("msg")
+                time.sleep(0.1)
+                header = take_states() or last.get("header")
+                msg = last["header"] = header
                 if msg is not None:
-                    summary["final_time_s"] = common.msg_to_time(msg.header.stamp)
+                    summary["final_time_s"] = msg[0] + msg[1] * 1e-9
                 if time.monotonic() >= next_graph_check or (msg is not None and not ours):
                     # Another simulator on this topic (a second glide on the domain without
                     # its own namespace) would feed this monitor and the bag: refuse. Until
@@ -375,7 +397,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                f"({_log_tail(os.path.join(logdir, gone[0] + '.log')) or 'no output'})")
                     break
                 if msg is not None and ours and (summary["final_time_s"] >= duration - 1e-6
-                                        or msg.status in ended):
+                                        or msg[2] in ended):
                     ok = True
                     break
             else:
@@ -390,14 +412,12 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                         # (the monitor may have been cut anywhere: its teardown must not
                         # keep the children from being stopped)
                         with contextlib.suppress(Exception):
-                            if executor is not None:
-                                executor.shutdown(timeout_sec=1.0)
                             if node is not None:
                                 node.destroy_node()
                         with contextlib.suppress(Exception):
                             if ctx is not None:
                                 ctx.try_shutdown()
-                        executor = node = ctx = None
+                        node = ctx = None
                         children.stop_all()
                     break
                 except Interrupted:
@@ -408,7 +428,9 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             pass
         if not ok:
             raise RuntimeError(f"glide did not complete: {failure}; logs in {logdir}")
-        msg = last["msg"]
+        from rclpy.serialization import deserialize_message
+
+        msg = deserialize_message(last["raw"], ChainState)
         summary.update({
             "status": {0: "running", 1: "diverged", 2: "paused", 3: "failed"}.get(
                 msg.status, str(msg.status)),

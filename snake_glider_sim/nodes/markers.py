@@ -114,16 +114,6 @@ def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCAL
     return out
 
 
-def state_stamp(data):
-    """(sec, nanosec) of a serialised ChainState (CDR: a 4-byte encapsulation header, then
-    header.stamp), or None when the bytes cannot be one."""
-    import struct
-
-    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
-        return None
-    return struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
-
-
 class MarkersNode(Node):
     def __init__(self):
         super().__init__("markers")
@@ -184,7 +174,7 @@ class MarkersNode(Node):
             self._on_raw_state(got[0])
 
     def _on_raw_state(self, data):
-        stamp = state_stamp(data)
+        stamp = common.state_header(data)
         if stamp is None:
             self.get_logger().warning("unreadable state message ignored",
                                       throttle_duration_sec=5.0)

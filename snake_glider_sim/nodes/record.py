@@ -32,7 +32,6 @@ import json
 import os
 import re
 import shutil
-import struct
 import sys
 
 from . import common
@@ -164,20 +163,6 @@ def _yaml(obj):
 
 
 # ----------------------------------------------------------------------------- CDR
-def chain_state_step(cdr):
-    """``ChainState.step`` read straight from the CDR bytes (no full deserialisation).
-
-    Layout after the 4-byte encapsulation header: Header (stamp: int32 sec, uint32 nanosec;
-    frame_id: uint32 length + bytes), uint8 status, then uint64 step aligned to 8 bytes
-    (alignment counted from the end of the encapsulation header).
-    """
-    endian = "<" if cdr[1] == 1 else ">"
-    (length,) = struct.unpack_from(endian + "I", cdr, 12)
-    pos = 16 + length + 1 - 4
-    pos = 4 + ((pos + 7) // 8) * 8
-    return struct.unpack_from(endian + "Q", cdr, pos)[0]
-
-
 def _import_type(ros_type):
     pkg, sub, name = ros_type.split("/")
     module = __import__(f"{pkg}.{sub}", fromlist=[name])
@@ -390,10 +375,10 @@ class RecordNode(Node):
 
     def _check_sequence(self, data, gid):
         key = bytes(gid.get("data", b"")) if isinstance(gid, dict) else repr(gid)
-        try:
-            step = chain_state_step(data)
-        except (struct.error, IndexError):
+        header = common.state_header(data)
+        if header is None:
             return  # not a well-formed ChainState: recorded as is, not counted
+        step = header[3]
         last = self._last_step.get(key)
         if last is not None and step > last + 1:
             self.dropped += step - last - 1
