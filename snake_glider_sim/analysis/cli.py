@@ -1,7 +1,9 @@
 """``python -m snake_glider_sim.analysis <study> [options]``: the paper's studies, one command each.
 
 Studies: fixed-point (figure 3A/B and the table), response (figure 3C-F), basin (figure 4),
-amplitude (figure 5), frequency (figures 6 and 7), passive (figure 8A, 8C-F). Each writes
+amplitude (figure 5), frequency (figures 6 and 7), passive (figure 8A, 8C-F); beyond the
+paper (issue 13, STUDIES.md): yaw-rate (mean yaw drift of torque undulation) and heading
+(steering by switched undulation, and by a yaw term in the LQR). Each writes
 ``<output>/<study>.csv`` (raw rows), ``<output>/<study>.png`` and
 ``<output>/<study>_summary.txt`` (also printed). Grids default to the paper's; ``--quick``
 selects a coarse preset (what the tests run). Sweeps run on all local cores, or on a Dask
@@ -34,6 +36,13 @@ DEFAULTS = {
     "passive": {"links": (3, 20, 1), "frequencies_hz": (0.0, 2.5, 0.1),
                 "forward": "principal_axis", "link1_in_wave": False, "example_n": 20,
                 "example_frequency_hz": 1.6},
+    # Beyond the paper (issue 13).
+    "yaw-rate": {"n": [3, 4], "amplitudes": (0.1, 1.0, 0.05), "frequencies_hz": (0.4, 2.4, 0.1),
+                 "t_final": 20.0, "phases_deg": [0.0, 90.0, 180.0, 270.0]},
+    "heading": {"n": [3, 4], "goals_deg": [30.0, 90.0, 180.0, -90.0],
+                "laws": ["undulation", "yaw_feedback"], "t_final": 90.0,
+                "phi_deg": (0.0, 90.0, 10.0), "psi_deg": (0.0, 90.0, 10.0),
+                "basin_goal_deg": 90.0, "basin_t_final": 30.0},
 }
 QUICK = {
     "fixed-point": {},
@@ -47,6 +56,11 @@ QUICK = {
                   "curve_phi_i_deg": [45.0]},
     "passive": {"links": (4, 8, 4), "frequencies_hz": (0.0, 2.0, 2.0), "example_n": 8,
                 "t_final": 5.0},
+    "yaw-rate": {"amplitudes": (0.5, 1.0, 0.5), "frequencies_hz": (0.8, 1.4, 0.6),
+                 "t_final": 10.0, "phases_deg": [0.0, 180.0]},
+    "heading": {"n": [4], "goals_deg": [90.0], "t_final": 15.0,
+                "phi_deg": (0.0, 60.0, 30.0), "psi_deg": (0.0, 60.0, 30.0),
+                "basin_t_final": 6.0},
 }
 
 
@@ -66,7 +80,8 @@ def build_parser():
                        help="Dask scheduler address (tcp://host:port): run the sweep there")
         p.add_argument("--chunk-size", type=int, default=32,
                        help="trajectories per task (default 32)")
-        p.add_argument("--t-final", type=float, default=15.0, help="horizon, s (default 15)")
+        p.add_argument("--t-final", type=float, default=None,
+                       help=f"horizon, s (default {DEFAULTS[study].get('t_final', 15.0):g})")
         p.add_argument("--velocity-deviation", type=float, default=0.02,
                        help="initial velocity deviation (default 0.02 = 2 %%)")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -82,7 +97,25 @@ def build_parser():
             if name in d:
                 p.add_argument("--" + name.replace("_", "-"), type=float,
                                help=f"default {d[name]}")
-        if study in ("response", "basin", "amplitude", "frequency"):
+        if study == "yaw-rate":
+            p.add_argument("--fit-from", type=float, default=None,
+                           help="start of the fit window of the yaw rate, s (default: half "
+                                "of --t-final)")
+            p.add_argument("--phases-deg", type=float, nargs="+",
+                           help=f"phase offsets of the sine checked (default {d['phases_deg']})")
+        if study == "heading":
+            p.add_argument("--goals-deg", type=float, nargs="+",
+                           help=f"goal changes from the fixed point, deg (default "
+                                f"{d['goals_deg']})")
+            p.add_argument("--laws", nargs="+", choices=("undulation", "yaw_feedback"),
+                           help="heading laws (default both)")
+            p.add_argument("--basin-goal-deg", type=float,
+                           help=f"goal change of the upright-share sweep (default "
+                                f"{d['basin_goal_deg']:g})")
+            p.add_argument("--basin-t-final", type=float,
+                           help=f"horizon of the upright-share sweep, s (default "
+                                f"{d['basin_t_final']:g})")
+        if study in ("response", "basin", "amplitude", "frequency", "yaw-rate", "heading"):
             p.add_argument("--max-effort", type=float, default=DEFAULT_MAX_UNDULATION_EFFORT,
                            help="control effort (RMS joint torque, eq. A.3) of normalised "
                                 f"amplitude 1, N m (default {DEFAULT_MAX_UNDULATION_EFFORT:g}; "
@@ -117,8 +150,8 @@ def resolve(args):
     for name, value in preset.items():
         if getattr(args, name, None) is None:
             setattr(args, name, value)
-    if args.quick and args.t_final == 15.0 and "t_final" in QUICK[args.study]:
-        args.t_final = QUICK[args.study]["t_final"]
+    if args.t_final is None:
+        args.t_final = 15.0
     for flag in ("max_effort", "lqr_max_torque"):
         value = getattr(args, flag, None)
         if value is not None and not value > 0:

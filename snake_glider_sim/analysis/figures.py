@@ -199,3 +199,86 @@ def response(path, series, ns):
         axes[1, c].legend(fontsize=8)
     fig.suptitle("Figure 3C-F: LQR (solid) and LQR + torque undulation (dashed)")
     _save(fig, path)
+
+
+def yaw_rate(path, amps, freqs, maps, ns):
+    """Mean yaw rate of torque undulation over amplitude x frequency, per n: h (left) and
+    -h minus h (right); black contour = zero rate, grey = diverged."""
+    plt = _plt()
+    from matplotlib import colors
+
+    fig, axes = plt.subplots(len(ns), 2, figsize=(11, 4.2 * len(ns)), squeeze=False)
+    for r, n in enumerate(ns):
+        plus, minus = maps[(n, 1)], maps[(n, -1)]
+        lim = max(float(np.nanmax(np.abs(plus))), 1e-6)
+        cmap = plt.get_cmap("RdBu_r").with_extremes(bad="0.6")
+        ax = axes[r, 0]
+        im = ax.pcolormesh(_edges(freqs), _edges(amps), np.ma.masked_invalid(plus),
+                           cmap=cmap, norm=colors.TwoSlopeNorm(0.0, -lim, lim), shading="flat")
+        if plus.shape[0] > 1 and plus.shape[1] > 1 and np.nanmin(plus) < 0 < np.nanmax(plus):
+            ax.contour(freqs, amps, np.nan_to_num(plus), levels=[0.0], colors="k",
+                       linewidths=1.2)
+        fig.colorbar(im, ax=ax, label="mean yaw rate (deg/s), + = left (CCW from above)")
+        ax.set_title(f"n = {n}: mean yaw rate, LQR + torque undulation (h)")
+        ax.set_xlabel("undulation frequency (Hz)")
+        ax.set_ylabel("normalised amplitude")
+        ax = axes[r, 1]
+        diff = minus - plus
+        dl = max(float(np.nanmax(np.abs(diff))), 1e-3)
+        im = ax.pcolormesh(_edges(freqs), _edges(amps), np.ma.masked_invalid(diff),
+                           cmap=cmap, norm=colors.TwoSlopeNorm(0.0, -dl, dl), shading="flat")
+        fig.colorbar(im, ax=ax, label="rate(-h) - rate(h) (deg/s)")
+        ax.set_title(f"n = {n}: h -> -h changes the mean rate by at most {dl:.2g} deg/s",
+                     fontsize=9)
+        ax.set_xlabel("undulation frequency (Hz)")
+    fig.suptitle("Yaw drift of torque undulation from the fixed point (heading = direction of "
+                 "the horizontal CoM velocity)")
+    _save(fig, path)
+
+
+def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
+    """Heading control: turned angle and tilt against time for each goal (per n and law),
+    and the upright / reached map over figure 4's grid for the basin goal."""
+    plt = _plt()
+    from matplotlib.colors import ListedColormap
+
+    fig, axes = plt.subplots(len(ns), 2 + len(laws), figsize=(4.6 * (2 + len(laws)),
+                                                              3.9 * len(ns)), squeeze=False)
+    styles = {"undulation": "-", "yaw_feedback": "--"}
+    for r, n in enumerate(ns):
+        for law in laws:
+            for k, g in enumerate(goals):
+                s = series[(n, law, g)]
+                axes[r, 0].plot(s[:, 0], s[:, 1], styles.get(law, ":"), color=f"C{k}",
+                                label=f"{law}, {g:+g} deg")
+                axes[r, 1].plot(s[:, 0], np.maximum(np.abs(s[:, 3]), np.abs(s[:, 4])),
+                                styles.get(law, ":"), color=f"C{k}", lw=0.8)
+        for g in goals:
+            axes[r, 0].axhspan(g - 5, g + 5, color="0.85", zorder=0)
+        axes[r, 0].set_title(f"n = {n}: heading turned (solid undulation, dashed yaw "
+                             "feedback)", fontsize=9)
+        axes[r, 0].set_xlabel("t (s)")
+        axes[r, 0].set_ylabel("deg")
+        axes[r, 0].legend(fontsize=6, ncol=2)
+        axes[r, 1].set_title(f"n = {n}: max(|phi|, |psi|)", fontsize=9)
+        axes[r, 1].set_xlabel("t (s)")
+        axes[r, 1].set_ylabel("deg")
+        for c, law in enumerate(laws):
+            grid = np.full((len(phi), len(psi)), np.nan)
+            for row in brows:
+                if row[0] == n and row[1] == law:
+                    i = int(np.flatnonzero(np.isclose(phi, row[3]))[0])
+                    j = int(np.flatnonzero(np.isclose(psi, row[4]))[0])
+                    # 0 diverged, 1 upright but not within 5 deg, 2 upright and within 5 deg
+                    grid[i, j] = 0 if row[5] else (2 if row[9] else 1)
+            ax = axes[r, 2 + c]
+            ax.pcolormesh(_edges(phi), _edges(psi), grid.T,
+                          cmap=ListedColormap([ORANGE, "#ffd92f", GREEN]), vmin=-0.5,
+                          vmax=2.5, shading="flat")
+            ax.set_title(f"n = {n}, {law} to {basin_goal:+g} deg: green reached, yellow "
+                         "upright, orange diverged", fontsize=8)
+            ax.set_xlabel("phi_i (deg)")
+            ax.set_ylabel("psi_i (deg)")
+    fig.suptitle("Heading control by switched torque undulation (paper, section 4) and by a "
+                 "yaw term in the LQR")
+    _save(fig, path)

@@ -77,6 +77,10 @@ def evaluate(task, single_thread=True):
         return kinematic_undulation_outcomes(int(task["n"]), task["frequencies_hz"],
                                              task["t_final"], forward=task["forward"],
                                              link1_in_wave=task["link1_in_wave"])
+    from .steering import EVALUATORS
+
+    if kind in EVALUATORS:
+        return EVALUATORS[kind](task)
     raise ModelInputError(f"unknown task kind {kind!r}")
 
 
@@ -175,7 +179,10 @@ class SweepRunner:
 
 
 def _size(task):
-    return len(task["cells"]) if task["kind"] == "torque" else len(task["frequencies_hz"])
+    for key in ("cells", "starts", "frequencies_hz", "goals_deg"):
+        if key in task:
+            return len(task[key])
+    return 1
 
 
 def chunked(rows, size):

@@ -377,7 +377,20 @@ def run_response(opts, runner):
     return lines
 
 
+def _run_yaw_rate(opts, runner):
+    from .steering import run_yaw_rate
+
+    return run_yaw_rate(opts, runner)
+
+
+def _run_heading(opts, runner):
+    from .steering import run_heading
+
+    return run_heading(opts, runner)
+
+
 STUDIES = {
     "fixed-point": run_fixed_point, "response": run_response, "basin": run_basin,
     "amplitude": run_amplitude, "frequency": run_frequency, "passive": run_passive,
+    "yaw-rate": _run_yaw_rate, "heading": _run_heading,
 }

@@ -25,11 +25,13 @@ com_velocity(model, X), heading(model, X)
     Vectorised over any leading axes of a stack of states.
 mean_yaw_rate(t, heading_rad, fit_from_s)
     Slope of a least-squares line through the unwrapped heading, rad/s.
+mirror_state(model, x), mirror_fixed_point(model, fixed_point)
+    The left-right mirror image (the glide of the other chirality).
 measure_yaw_rates(model, controller, amplitudes, frequencies_hz, ...)
     The mean yaw rate of torque undulation from the fixed point (compiled batch).
 calibrate_turns(model, controller, ...)
     For each turn direction (+1 left/counter-clockwise, -1 right), the undulation input that
-    turns fastest that way (or None if none does), its yaw rate and its coast.
+    turns fastest that way (or None if none does), and its yaw rate.
 HeadingController(model, fixed_point=None, goal_heading_rad=0.0, law=...)
     ``(t, x) -> tau`` (N m), ``status()``, ``set_goal()``, ``reset()``.
 simulate_zoh(model, x0, t_final, controller, ...)
@@ -39,7 +41,6 @@ from __future__ import annotations
 
 import copy
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,6 +52,8 @@ from .simulate import DIVERGENCE_ANGLE_DEG, initial_state, rk4_period, simulate_
 
 #: Laws of :class:`HeadingController`.
 LAWS = ("undulation", "yaw_feedback")
+#: How the "undulation" law predicts the coast after switch-off.
+PREDICTIONS = ("simulate", "linear")
 #: Candidate inputs of :func:`calibrate_turns` (normalised amplitude, Hz): the part of the
 #: amplitude x frequency plane where the yaw-rate study finds the fastest turns of both signs.
 CALIBRATION_AMPLITUDES = (0.5, 0.7, 1.0)
@@ -102,7 +105,7 @@ def com_velocity(model, X):
     over the links, rotated to the inertial frame with C^T (chain.py).
     """
     X = _states(model, X)
-    n, nj, ell = model.n, model.n_joints, model.link_length
+    nj, ell = model.n_joints, model.link_length
     lead = X.shape[:-1] + (1,)
     th = np.concatenate([np.zeros(lead), X[..., 12:12 + nj]], axis=-1)
     thd = np.concatenate([np.zeros(lead), X[..., 12 + nj:12 + 2 * nj]], axis=-1)
@@ -162,6 +165,30 @@ def mean_yaw_rate(t, heading_rad, fit_from_s):
     hs = np.unwrap(np.where(np.isfinite(hs), hs, 0.0), axis=-1)
     slope = (hs * ts).sum(-1) / (ts * ts).sum()
     return np.where(bad, np.nan, slope)
+
+
+def mirror_state(model, x):
+    """The left-right mirror image of a state (reflection Y -> -Y, body y -> -y): position
+    (X, -Y, Z), Euler angles (-phi, psi, -chi), v (v_x, -v_y, v_z), omega (-p, q, -r), shape
+    -theta, -dtheta/dt. With the joint torques negated the equations of motion map onto
+    themselves (tested), so a glide and its mirror image turn opposite ways."""
+    x = _states(model, x)
+    sign = np.ones(model.state_size)
+    sign[[1, 3, 5, 7, 9, 11]] = -1.0
+    sign[12:] = -1.0
+    return x * sign
+
+
+def mirror_fixed_point(model, fixed_point):
+    """The mirror-image fixed point (:func:`mirror_state`; torques negated): the same glide
+    reflected left to right (fixed_point.py lists only the members with v_y > 0)."""
+    from .fixed_point import FixedPoint
+
+    return FixedPoint(state=mirror_state(model, fixed_point.state),
+                      torque=-np.asarray(fixed_point.torque, dtype=float),
+                      angle_of_attack_deg=np.array(fixed_point.angle_of_attack_deg),
+                      sweep_deg=-np.asarray(fixed_point.sweep_deg, dtype=float),
+                      residual=fixed_point.residual, family=None)
 
 
 # ---------------------------------------------------------------------------- yaw-rate map
@@ -267,61 +294,33 @@ def measure_yaw_rates(model, controller, amplitudes, frequencies_hz, t_final=20.
 class TurnSetting:
     """One torque-undulation input used to turn.
 
-    amplitude : normalised (0..1 = 0..max_effort RMS joint torque, appendix).
+    amplitude : normalised (1 = max_effort RMS joint torque, appendix).
     frequency_hz : Hz.  yaw_rate_rad_s : its measured mean yaw rate (sign = direction).
-    coast_rad : heading change (signed, rad) after the input is switched off at a zero of the
-        sine, while the LQR settles: the switching law stops this far before the goal.
     """
 
     amplitude: float
     frequency_hz: float
     yaw_rate_rad_s: float
-    coast_rad: float = 0.0
-
-
-def measure_coast(model, controller, setting, on_s=6.0, after_s=6.0, control_dt=0.01):
-    """Heading change (rad) after switching ``setting`` off, at the control rate: undulation
-    for ``on_s`` (rounded down to whole half periods, so it ends at a zero of the sine), then
-    LQR alone for ``after_s``; the change over the LQR-alone part."""
-    c = torque_undulation_controller(model, controller.fixed_point, setting.amplitude,
-                                     setting.frequency_hz, controller.Q, controller.R,
-                                     controller.max_effort)
-    half = 0.5 / setting.frequency_hz
-    n_on = int(round(math.floor(on_s / half) * half / control_dt))
-    x = initial_state(model, controller.fixed_point)
-    h0 = None
-    turned = 0.0
-    prev = float(heading(model, x))
-    for k in range(n_on + int(round(after_s / control_dt))):
-        t = k * control_dt
-        tau = c.feedback(x) + (c.periodic(t) if k < n_on else 0.0)
-        x, done = rk4_period(model, x, control_dt / 10, 10, tau=tau)
-        h = float(heading(model, x))
-        turned += float(_wrap(h - prev))
-        prev = h
-        if k == n_on - 1:
-            h0 = turned
-        if done < 10 or max(abs(x[3]), abs(x[4])) >= math.radians(DIVERGENCE_ANGLE_DEG):
-            return float("nan")
-    return turned - h0
 
 
 def calibrate_turns(model, controller, amplitudes=CALIBRATION_AMPLITUDES,
                     frequencies_hz=CALIBRATION_FREQUENCIES_HZ, t_final=20.0,
-                    max_angle_deg=30.0, min_rate_deg_s=0.5):
-    """For each turn direction, the candidate input that turns fastest that way.
+                    max_angle_deg=30.0, min_rate_deg_s=0.5, fine_scale=0.5):
+    """For each turn direction, the candidate inputs that turn that way: the fastest, and a
+    fine one (its amplitude times ``fine_scale``, same frequency) for small corrections.
 
     Measures the mean yaw rate of every (amplitude, frequency) candidate from the fixed point
-    (:func:`measure_yaw_rates`, compiled batch); keeps those that did not diverge and whose
-    largest |phi|, |psi| stayed below ``max_angle_deg``; for +1 (counter-clockwise seen from
-    above, heading increasing) and -1 picks the fastest with a rate of at least
-    ``min_rate_deg_s`` that way, and measures its coast (:func:`measure_coast`).
+    (:func:`measure_yaw_rates`, compiled batch, about 1 s); keeps those that did not diverge
+    and whose largest |phi|, |psi| stayed below ``max_angle_deg``; for +1 (counter-clockwise
+    seen from above, heading increasing) and -1 picks the fastest with a rate of at least
+    ``min_rate_deg_s`` that way; then measures the fine input and keeps it if it turns the
+    same way by at least a fifth of ``min_rate_deg_s``.
 
     Returns
     -------
-    dict {+1: TurnSetting or None, -1: TurnSetting or None}
-        None where no candidate turns that way (the sign of the yaw rate is set by the fixed
-        point and the input, not by the sign of h: see the yaw-rate study).
+    dict {+1: tuple of TurnSetting, -1: tuple of TurnSetting}
+        Fastest first; empty where no candidate turns that way (the sign of the yaw rate is
+        set by the fixed point and the input, not by the sign of h: see the yaw-rate study).
     """
     A, F = np.meshgrid(np.asarray(amplitudes, float), np.asarray(frequencies_hz, float),
                        indexing="ij")
@@ -332,15 +331,40 @@ def calibrate_turns(model, controller, amplitudes=CALIBRATION_AMPLITUDES,
     for sign in (1, -1):
         cand = np.flatnonzero(ok & (sign * r.yaw_rate_rad_s > math.radians(min_rate_deg_s)))
         if cand.size == 0:
-            out[sign] = None
+            out[sign] = ()
             continue
         k = cand[np.argmax(sign * r.yaw_rate_rad_s[cand])]
-        s = TurnSetting(float(r.amplitude[k]), float(r.frequency_hz[k]),
-                        float(r.yaw_rate_rad_s[k]))
-        coast = measure_coast(model, controller, s)
-        out[sign] = TurnSetting(s.amplitude, s.frequency_hz, s.yaw_rate_rad_s,
-                                0.0 if not math.isfinite(coast) else coast)
+        coarse = TurnSetting(float(r.amplitude[k]), float(r.frequency_hz[k]),
+                             float(r.yaw_rate_rad_s[k]))
+        out[sign] = (coarse,)
+        if 0 < fine_scale < 1:
+            a = coarse.amplitude * fine_scale
+            f = measure_yaw_rates(model, controller, [a], [coarse.frequency_hz], t_final)
+            rate = float(f.yaw_rate_rad_s[0])
+            if not f.diverged[0] and sign * rate > math.radians(0.2 * min_rate_deg_s):
+                out[sign] = (coarse, TurnSetting(a, coarse.frequency_hz, rate))
     return out
+
+
+def chi_rate_row(model, x_e, tau_e, step=1e-6):
+    """d(chi_dot)/d(x_r) at (x_e, tau_e): eq. (3)'s chi row linearised (central differences
+    of the model's right-hand side), (nr,)."""
+    idx = model.reduced_indices
+    row = np.zeros(idx.size)
+    for k in range(idx.size):
+        d = np.zeros(model.state_size)
+        d[idx[k]] = step
+        row[k] = (model.derivatives(0.0, x_e + d, tau_e)[5]
+                  - model.derivatives(0.0, x_e - d, tau_e)[5]) / (2 * step)
+    return row
+
+
+def coast_weights(model, lqr):
+    """w with ``w . (x_r - x_r,e)`` = the change of chi (rad) while LQR alone brings the
+    linearised closed loop back from that deviation to the fixed point:
+    integral of c^T exp((A - B K) t) dx dt = -c^T (A - B K)^-1 dx."""
+    c = chi_rate_row(model, lqr.x_e, lqr.tau_e)
+    return -np.linalg.solve((lqr.A - lqr.B @ lqr.K).T, c)
 
 
 # ---------------------------------------------------------------------------- the law
@@ -354,6 +378,8 @@ class HeadingStatus:
     heading_rad, goal_heading_rad : rad.
     direction : +1 / -1 of the current turn, 0 when holding.
     amplitude, frequency_hz : the undulation input applied now (0 when off).
+    predicted_final_error_rad : (law "undulation", while turning) the error predicted if the
+        input stopped at the last zero of the sine (NaN otherwise).
     """
 
     turning: bool
@@ -363,6 +389,7 @@ class HeadingStatus:
     direction: int
     amplitude: float
     frequency_hz: float
+    predicted_final_error_rad: float = float("nan")
 
 
 class HeadingController:
@@ -372,20 +399,27 @@ class HeadingController:
     ----
     "undulation" (the paper's proposal, section 4): torque undulation (eq. 6,
         ``alpha_u h sin(2 pi f (t - t_on))``, starting at a zero of the sine) is switched on
-        when the heading error exceeds ``on_band_rad`` and off, at the next zero of the sine,
-        once the remaining turn is down to the measured coast of that input (so the glider
-        coasts onto the goal while the LQR settles the shape); the input (amplitude,
-        frequency) of each direction comes from ``turns`` (default :func:`calibrate_turns`:
-        the sign of the yaw rate is chosen by the input, not by the sign of h). The hysteresis
-        (on at ``on_band_rad``, off near zero remaining turn) keeps it from chattering. If only
-        one direction is available, an error the other way is turned the long way round only
-        when it exceeds ``long_way_band_rad``.
+        when the heading error exceeds ``on_band_rad`` and off at a zero of the sine. Which
+        zero: the LQR's recovery after switch-off turns the glider further (the coast; from
+        -15 to +40 deg here, and different at up and down zeros), so at each zero the law
+        predicts the final heading if it stopped there (:meth:`predicted_coast_rad`: LQR
+        alone flown ahead from the present state, or its linearisation) and stops at the zero
+        predicted to end closest to the goal (compared with the next zeros of both kinds,
+        half a period of turning later). The input
+        (amplitude, frequency) of each direction comes from ``turns`` (default
+        :func:`calibrate_turns`): the sign of the yaw rate is chosen by the input, not by the
+        sign of h. After a turn it holds for ``settle_s`` before it may start another (with
+        the band, the hysteresis that keeps it from chattering). If only one direction is
+        available, an error the other way is turned the long way round only when it exceeds
+        ``long_way_band_rad``. A turn starts only while |phi|, |psi| < tilt_gate_rad / 2.
     "yaw_feedback" (the fix): LQR designed on the reduced state augmented with chi
         (chi_dot of eq. 3 linearised about the fixed point; Bryson weight
         ``1 / yaw_max_deviation_rad^2``), so the yaw error acts through the shape torques:
         ``tau = tau_e - K_r (x_r - x_r,e) - k_chi sat(chi - chi_goal)``, with the error
         saturated at ``yaw_error_limit_rad`` (a bounded turning torque for large goal changes)
-        and ``chi_goal = goal - heading_offset``.
+        and ``chi_goal = goal - heading_offset``. Blended into the plain LQR (eq. 5) as the
+        tilt max(|phi|, |psi|) goes from tilt_gate_rad / 2 to tilt_gate_rad (recover first,
+        then turn).
 
     Parameters
     ----------
@@ -393,11 +427,17 @@ class HeadingController:
     fixed_point : FixedPoint, optional (default ``model.fixed_point()``).
     goal_heading_rad : float, rad (heading as defined in this module).
     law : {"undulation", "yaw_feedback"}.
-    turns : dict {+1: TurnSetting or None, -1: TurnSetting or None}, optional (law
-        "undulation"); default: measured by :func:`calibrate_turns` (about 2 s).
-    on_band_rad : float, rad (default 8 deg).  long_way_band_rad : float, rad (default 45 deg).
+    turns : dict {+1: settings, -1: settings}, optional (law "undulation"): each a
+        TurnSetting, a tuple of them (fastest first) or None; default: measured by
+        :func:`calibrate_turns` (about 1 s).
+    on_band_rad : float, rad (default 5 deg).  long_way_band_rad : float, rad (default 45 deg).
+    settle_s : float, s (default 3).  tilt_gate_rad : float, rad (default 30 deg).
+    fine_band_rad : float, rad (default 20 deg): a turn that starts with a smaller error uses
+        the direction's fine (last) setting, a larger one its fastest (first).
     yaw_max_deviation_rad, yaw_error_limit_rad : float, rad (law "yaw_feedback"; default
         10 and 20 deg).
+    predict : {"simulate", "linear"}, coast_horizon_s : float, s (law "undulation"): how the
+        coast is predicted (:meth:`predicted_coast_rad`; default simulate, 6 s).
     lqr_max_torque : float, N m, Bryson torque of R (default lqr.BRYSON_MAX_TORQUE).
     max_effort : float, N m, effort of normalised amplitude 1 (eq. A.3).
 
@@ -407,19 +447,27 @@ class HeadingController:
     """
 
     def __init__(self, model, fixed_point=None, goal_heading_rad=0.0, law="undulation",
-                 turns=None, on_band_rad=math.radians(8.0), long_way_band_rad=math.radians(45.0),
+                 turns=None, on_band_rad=math.radians(5.0), long_way_band_rad=math.radians(45.0),
+                 settle_s=3.0, tilt_gate_rad=math.radians(30.0),
+                 fine_band_rad=math.radians(20.0),
                  yaw_max_deviation_rad=math.radians(10.0),
-                 yaw_error_limit_rad=math.radians(20.0), settle_s=2.0,
-                 lqr_max_torque=BRYSON_MAX_TORQUE, max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
+                 yaw_error_limit_rad=math.radians(20.0), predict="simulate",
+                 coast_horizon_s=6.0, lqr_max_torque=BRYSON_MAX_TORQUE,
+                 max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
         if law not in LAWS:
             raise ModelInputError(f"law must be one of {LAWS}, got {law!r}")
-        self.law = law
+        if predict not in PREDICTIONS:
+            raise ModelInputError(f"predict must be one of {PREDICTIONS}, got {predict!r}")
+        self.law, self.predict = law, predict
         self.model = model
+        self.coast_horizon_s = _check_positive(coast_horizon_s, "coast_horizon_s", "s")
         self.on_band_rad = _check_positive(on_band_rad, "on_band_rad", "rad")
         self.long_way_band_rad = _check_positive(long_way_band_rad, "long_way_band_rad", "rad")
         if self.on_band_rad >= math.pi or self.long_way_band_rad >= math.pi:
             raise ModelInputError("on_band_rad and long_way_band_rad must be below pi")
         self.settle_s = _check_positive(settle_s, "settle_s", "s")
+        self.fine_band_rad = _check_positive(fine_band_rad, "fine_band_rad", "rad")
+        self.tilt_gate_rad = _check_positive(tilt_gate_rad, "tilt_gate_rad", "rad")
         self.yaw_error_limit_rad = _check_positive(yaw_error_limit_rad, "yaw_error_limit_rad",
                                                    "rad")
         yaw_dev = _check_positive(yaw_max_deviation_rad, "yaw_max_deviation_rad", "rad")
@@ -432,37 +480,38 @@ class HeadingController:
         self.offset_rad = heading_offset(model, self.fixed_point)
         if law == "yaw_feedback":
             self.K_aug = _yaw_augmented_gain(model, self.lqr, Q, R, yaw_dev)
-            self.turns = {1: None, -1: None}
+            self.turns = {1: (), -1: ()}
         else:
             self.K_aug = None
             self.turns = calibrate_turns(model, self.lqr) if turns is None else \
                 self._check_turns(turns)
-            if self.turns[1] is None and self.turns[-1] is None:
+            if not self.turns[1] and not self.turns[-1]:
                 raise ModelInputError("no torque-undulation input turns this glider either way "
                                       "(turns has no setting); use law='yaw_feedback'")
-        used = [s for s in self.turns.values() if s is not None]
-        # Window of the cycle-mean yaw rate: the longest undulation period in use.
-        self._rate_window_s = max([1.0 / s.frequency_hz for s in used], default=1.0)
+            self._coast_w = coast_weights(model, self.lqr)
         self.set_goal(goal_heading_rad)
         self.reset()
 
     @staticmethod
     def _check_turns(turns):
         if not isinstance(turns, dict) or set(turns) - {1, -1}:
-            raise ModelInputError("turns must be a dict {+1: TurnSetting or None, "
-                                  "-1: TurnSetting or None}")
-        out = {1: turns.get(1), -1: turns.get(-1)}
-        for sign, s in out.items():
-            if s is None:
-                continue
-            if not isinstance(s, TurnSetting):
-                raise ModelInputError(f"turns[{sign}] must be a TurnSetting or None")
-            if not (s.amplitude > 0 and s.frequency_hz > 0 and math.isfinite(s.coast_rad)):
-                raise ModelInputError(f"turns[{sign}]: need amplitude > 0, frequency_hz > 0 "
-                                      f"and a finite coast_rad, got {s}")
-            if not sign * s.yaw_rate_rad_s > 0:
-                raise ModelInputError(f"turns[{sign}]: its measured yaw rate "
-                                      f"{s.yaw_rate_rad_s:g} rad/s does not turn that way")
+            raise ModelInputError("turns must be a dict {+1: settings, -1: settings}, each a "
+                                  "TurnSetting, a tuple of them (fastest first) or None")
+        out = {}
+        for sign in (1, -1):
+            v = turns.get(sign)
+            v = () if v is None else (v,) if isinstance(v, TurnSetting) else tuple(v)
+            for s in v:
+                if not isinstance(s, TurnSetting):
+                    raise ModelInputError(f"turns[{sign}] must hold TurnSetting objects, got "
+                                          f"{type(s).__name__}")
+                if not (s.amplitude > 0 and s.frequency_hz > 0):
+                    raise ModelInputError(f"turns[{sign}]: need amplitude > 0 and "
+                                          f"frequency_hz > 0, got {s}")
+                if not sign * s.yaw_rate_rad_s > 0:
+                    raise ModelInputError(f"turns[{sign}]: its measured yaw rate "
+                                          f"{s.yaw_rate_rad_s:g} rad/s does not turn that way")
+            out[sign] = v
         return out
 
     # ------------------------------------------------------------------ state
@@ -477,14 +526,15 @@ class HeadingController:
         """Forget the turn in progress and the heading history (a new run)."""
         self._t_last = None
         self._direction = 0       # turn in progress: +1, -1 or 0
-        self._stopping = False    # off condition met, waiting for the sine's zero
-        self._stop_half = 0       # half cycles of the sine done when the off condition came
+        self._stopping = False    # a new goal the other way: stop at the next zero
         self._t_on = 0.0
+        self._setting = None      # TurnSetting of the turn in progress
+        self._half = 0            # zeros of the sine passed since the turn started
+        self._e_prev = None       # predicted final error at the previous zero, rad
         self._t_off = -math.inf   # end of the last turn (the settle time runs from here)
         self._target = 0.0        # unwrapped heading the current turn aims at, rad
         self._h_prev = None
         self._h_unwrapped = 0.0   # heading accumulated call by call (no 2 pi jumps), rad
-        self._history = deque()   # (t, unwrapped heading) over the last rate window
         self._new_goal = True
         self._status = HeadingStatus(False, float("nan"), float("nan"),
                                      self.goal_heading_rad, 0, 0.0, 0.0)
@@ -500,6 +550,24 @@ class HeadingController:
         s.heading_error_rad = float(_wrap(self.goal_heading_rad - h))
         return s
 
+    def predicted_coast_rad(self, x):
+        """Heading change (rad) predicted if the undulation stopped now.
+
+        ``predict="simulate"``: LQR alone flown from ``x`` for ``coast_horizon_s`` with the
+        compiled batch integrator (a few ms); ``"linear"``: the chi change of the linearised
+        LQR recovery (:func:`coast_weights`) plus the change of heading - chi back to its
+        fixed-point value (it misses up to ~10 deg of a 40 deg coast for n = 4).
+        """
+        x = self.model.check_state(x)
+        h = float(heading(self.model, x))
+        if self.predict == "linear":
+            dchi = float(self._coast_w @ (x[self.model.reduced_indices] - self.lqr.xr_e))
+            return dchi + float(_wrap(self.offset_rad - (h - x[5])))
+        r = simulate_batch(self.model, x[None, :], self.coast_horizon_s, self.lqr)
+        if r.diverged[0]:
+            return float("nan")
+        return float(_wrap(heading(self.model, r.x_final[0]) - h))
+
     # ------------------------------------------------------------------ the law
     def __call__(self, t, x):
         t = _check_angle(t, "t")
@@ -510,98 +578,104 @@ class HeadingController:
         self._t_last = t
         h = float(heading(self.model, x))
         err = float(_wrap(self.goal_heading_rad - h))
+        tilt = max(abs(x[3]), abs(x[4]))
         if self.law == "yaw_feedback":
-            chi_goal = self.goal_heading_rad - self.offset_rad
-            e_chi = float(np.clip(_wrap(x[5] - chi_goal), -self.yaw_error_limit_rad,
-                                  self.yaw_error_limit_rad))
-            xr = x[self.model.reduced_indices] - self.lqr.xr_e
-            # eq. (5) with the gain of the chi-augmented design, plus its yaw column.
-            tau = self.lqr.tau_e - self.K_aug[:, :-1] @ xr - self.K_aug[:, -1] * e_chi
-            self._status = HeadingStatus(abs(err) > self.on_band_rad, err, h,
-                                         self.goal_heading_rad, int(np.sign(err))
-                                         if abs(err) > self.on_band_rad else 0, 0.0, 0.0)
-            return tau
+            return self._yaw_feedback(x, h, err, tilt)
+        return self._undulation(t, x, h, err, tilt)
+
+    def _yaw_feedback(self, x, h, err, tilt):
+        chi_goal = self.goal_heading_rad - self.offset_rad
+        e_chi = float(np.clip(_wrap(x[5] - chi_goal), -self.yaw_error_limit_rad,
+                              self.yaw_error_limit_rad))
+        xr = x[self.model.reduced_indices] - self.lqr.xr_e
+        # eq. (5) with the gain of the chi-augmented design, plus its yaw column.
+        aug = self.lqr.tau_e - self.K_aug[:, :-1] @ xr - self.K_aug[:, -1] * e_chi
+        g = self.tilt_gate_rad
+        s = float(np.clip((g - tilt) / (0.5 * g), 0.0, 1.0))   # 1 upright .. 0 tilted
+        tau = aug if s == 1.0 else s * aug + (1.0 - s) * self.lqr.feedback(x)
+        turning = abs(err) > self.on_band_rad
+        self._status = HeadingStatus(turning, err, h, self.goal_heading_rad,
+                                     (1 if err > 0 else -1) if turning else 0, 0.0, 0.0)
+        return tau
+
+    def _undulation(self, t, x, h, err, tilt):
         tau = self.lqr.feedback(x)                                    # eq. (5)
-        # law "undulation" (section 4's proposal): unwrapped heading and its cycle-mean rate.
         if self._h_prev is not None:
             self._h_unwrapped += float(_wrap(h - self._h_prev))
         self._h_prev = h
-        self._history.append((t, self._h_unwrapped))
-        while len(self._history) > 2 and t - self._history[1][0] >= self._rate_window_s:
-            self._history.popleft()
-        t_old, h_old = self._history[0]
-        rate = (self._h_unwrapped - h_old) / (t - t_old) if t > t_old else 0.0
         if self._new_goal:
             self._new_goal = False
-            if self._direction and not self._stopping:
+            self._t_off = -math.inf          # a new goal may start a turn at once
+            if self._direction:
                 d = self._choose(err)
                 if d == self._direction:     # goal moved, same way: aim at the new goal
                     self._target = self._h_unwrapped + d * float((d * err) % (2 * math.pi))
+                    self._e_prev = None
                 else:
                     self._stopping = True
-            self._t_off = -math.inf          # a new goal may start a turn at once
-        if self._direction == 0 and t - self._t_off >= self.settle_s:
+        if self._direction == 0 and t - self._t_off >= self.settle_s and \
+                tilt < 0.5 * self.tilt_gate_rad:
             d = self._choose(err)
             if d:
-                self._direction, self._t_on, self._stopping = d, t, False
+                # The fine input for a small correction, the fastest otherwise.
+                self._setting = self.turns[d][-1] if abs(err) < self.fine_band_rad else \
+                    self.turns[d][0]
+                self._direction, self._t_on, self._half = d, t, 0
+                self._stopping, self._e_prev = False, None
                 self._target = self._h_unwrapped + d * float((d * err) % (2 * math.pi))
-        if self._direction and not self._stopping:
-            s = self.turns[self._direction]
-            remaining = self._direction * (self._target - self._h_unwrapped)
-            # Predicted heading change after the off decision, at the present cycle-mean
-            # rate: the measured coast time (coast / steady rate) plus, on average, a quarter
-            # period of waiting for the sine's zero.
-            lead_s = s.coast_rad / s.yaw_rate_rad_s + 0.25 / s.frequency_hz
-            if remaining <= self._direction * rate * lead_s or remaining <= 0.0:
-                self._stopping = True
         amp = freq = 0.0
+        predicted = float("nan")
         if self._direction:
-            s = self.turns[self._direction]
+            d = self._direction
+            s = self._setting
             phase = 2.0 * math.pi * s.frequency_hz * (t - self._t_on)
-            if self._stopping and self._half_cycles(phase) > self._stop_half:
+            half = int(math.floor(phase / math.pi + 1e-9))
+            stop = False
+            if half > self._half:            # a zero of the sine since the last call
+                self._half = half
+                # Final error (rad, in the turn's direction) if stopped here; the next zeros
+                # of the same and of the other kind come half a period of turning later.
+                coast = self.predicted_coast_rad(x)
+                if not math.isfinite(coast):   # LQR alone would not recover from here
+                    coast = 0.0
+                e = d * (self._target - self._h_unwrapped) - d * coast
+                step = max(d * s.yaw_rate_rad_s, 0.0) * 0.5 / s.frequency_hz
+                later = [abs(e - 2 * step)]
+                if self._e_prev is not None:
+                    later.append(abs(self._e_prev - 2 * step))
+                stop = self._stopping or abs(e) <= min(later) or e <= 0.0
+                self._e_prev = e
+                predicted = e
+            if stop:
                 self._direction, self._stopping, self._t_off = 0, False, t   # off at a zero
             else:
-                if not self._stopping:
-                    self._stop_half = self._half_cycles(phase)
                 amp, freq = s.amplitude, s.frequency_hz
                 alpha = undulation_alpha(self.lqr.h, amp, self.model.n, self.lqr.max_effort)
                 tau = tau + alpha * self.lqr.h * math.sin(phase)      # eq. (6), switched
         self._status = HeadingStatus(self._direction != 0, err, h, self.goal_heading_rad,
-                                     self._direction, amp, freq)
+                                     self._direction, amp, freq, predicted)
         return tau
-
-    @staticmethod
-    def _half_cycles(phase):
-        return int(math.floor(phase / math.pi + 1e-9))
 
     def _choose(self, err):
         """Turn direction for a heading error (0: hold)."""
         if abs(err) <= self.on_band_rad:
             return 0
         want = 1 if err > 0 else -1
-        if self.turns[want] is not None:
+        if self.turns[want]:
             return want
         # Only the other way is available: the long way round, for a large error only.
         return -want if abs(err) > self.long_way_band_rad else 0
 
 
 def _yaw_augmented_gain(model, lqr, Q, R, yaw_max_deviation_rad):
-    """K of the LQR on (x_r, chi): chi_dot (eq. 3) linearised about the fixed point by central
-    differences of the model's right-hand side, chi weighted 1 / yaw_max_deviation_rad^2."""
+    """K of the LQR on (x_r, chi): chi_dot (eq. 3) linearised about the fixed point,
+    chi weighted 1 / yaw_max_deviation_rad^2 (Bryson), the same R."""
     from scipy.linalg import solve_continuous_are
 
-    idx = model.reduced_indices
-    x_e, tau_e = lqr.x_e, lqr.tau_e
-    nr = idx.size
-    row = np.zeros(nr)
-    for k in range(nr):
-        d = np.zeros(model.state_size)
-        d[idx[k]] = 1e-6
-        row[k] = (model.derivatives(0.0, x_e + d, tau_e)[5]
-                  - model.derivatives(0.0, x_e - d, tau_e)[5]) / 2e-6
+    nr = model.reduced_indices.size
     A = np.zeros((nr + 1, nr + 1))
     A[:nr, :nr] = lqr.A
-    A[nr, :nr] = row
+    A[nr, :nr] = chi_rate_row(model, lqr.x_e, lqr.tau_e)
     B = np.vstack([lqr.B, np.zeros((1, lqr.B.shape[1]))])
     Qa = np.zeros((nr + 1, nr + 1))
     Qa[:nr, :nr] = Q
