@@ -334,8 +334,7 @@ def test_invariant_n20_gait_compiled_batch():
     assert_air_relative_equal(windy, r_s.t, r_s.x[0], r_w.x[0], STEADY, 1e-6, 1e-6)
 
 
-def test_invariant_through_rk4_period_and_gust_timing():
-    n = 3
+def test_invariant_through_rk4_period():
     still = ChainModel(3)
     fp = still.fixed_point()
     windy = ChainModel(3, wind=Wind(STEADY))
@@ -381,3 +380,24 @@ def test_rk4_period_follows_the_gust_in_time():
         np.testing.assert_allclose(got, x, rtol=1e-11, atol=1e-12)
         calm, _ = rk4_period(still, x0, dt, n_sub, tau=tau, t0=t0)
         assert (np.abs(got - calm).max() > 1e-3) == blows
+
+
+def test_still_air_specialisation_equals_the_wind_code_with_zero_wind():
+    """Still air runs a compiled specialisation with the wind code pruned (wind=None); the
+    wind code fed an all-zero wind gives the same numbers, bit for bit."""
+    n = 4
+    m = ChainModel(n)
+    rng = np.random.default_rng(2)
+    x, tau = random_state(m, rng), rng.normal(0, 0.05, n - 1)
+    zero = np.zeros(3)
+    np.testing.assert_array_equal(fast.rhs_torque(m._plant, x, tau, 0.3, None),
+                                  fast.rhs_torque(m._plant, x, tau, 0.3, zero))
+    np.testing.assert_array_equal(fast.rhs_prescribed(m._plant, x, tau, 0.3, None),
+                                  fast.rhs_prescribed(m._plant, x, tau, 0.3, zero))
+    ctrl = lqr_controller(ChainModel(3))
+    x0 = initial_state(ctrl.model, ctrl.fixed_point, 20.0, 20.0, 0.02)
+    calm_gust = Wind(gusts=[Gust(0.5, 0.0, 9.0)])           # array path, no air moves
+    r_none = simulate_batch(ctrl.model, x0[None, :], 1.0, ctrl, output_dt=0.1)
+    r_zero = simulate_batch(ctrl.model, x0[None, :], 1.0, ctrl, output_dt=0.1,
+                            winds=[calm_gust])
+    np.testing.assert_array_equal(r_none.x, r_zero.x)

@@ -52,6 +52,7 @@ turned towards the dorsal side.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,8 +63,6 @@ from .plant import check_links, describe, joint_matrix, reduced_indices, strip_o
 from .wind import Wind
 
 _Z = np.array([0.0, 0.0, 1.0])
-#: The compiled kernels' encoding of still air (Wind.to_array of Wind.still()).
-_STILL_ARRAY = np.zeros(3)
 #: Implementations of the right-hand side: "fast" (compiled, :mod:`.fast`) and "reference"
 #: (the NumPy code in this module, the readable statement and the tests' oracle).
 BACKENDS = ("fast", "reference")
@@ -297,12 +296,12 @@ class ChainModel:
     @staticmethod
     def _check_time(t):
         try:
-            ok = np.isfinite(t) and np.ndim(t) == 0
-        except TypeError:
-            ok = False
-        if not ok:
+            value = float(t) if isinstance(t, (float, int)) or np.ndim(t) == 0 else math.nan
+        except (TypeError, ValueError):
+            value = math.nan
+        if not math.isfinite(value):
             raise ModelInputError(f"time t must be a finite number (s), got {t!r}")
-        return float(t)
+        return value
 
     # ------------------------------------------------------------------ state helpers
     def make_state(self, position=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0),
@@ -502,7 +501,8 @@ class ChainModel:
 
     @staticmethod
     def _wind_array(wind):
-        return _STILL_ARRAY if wind is None else wind._array
+        """The kernels' wind argument: None for still air (their pruned specialisation)."""
+        return None if wind is None or wind.is_still else wind._array
 
     def _derivatives(self, x, tau, t=0.0, wind=None):
         """dx/dt (no checks) at time t in ``wind`` (a Wind; None: still air, as the fixed

@@ -24,9 +24,11 @@ use); this module imports nothing else of the model, so the reference never need
 path to build itself.
 
 Wind (:mod:`.wind`): every kernel of the right-hand side takes the time ``t`` and the wind as
-a flat float64 array (:meth:`~snake_glider_sim.model.wind.Wind.to_array`; still air is
-``np.zeros(3)``); the aerodynamics use the strip velocity minus ``C w(t)``. In still air the
-only extra work is reading three zeros. The compiled torque law sees the body velocity
+a flat float64 array (:meth:`~snake_glider_sim.model.wind.Wind.to_array`) or ``None`` for
+still air; the aerodynamics use the strip velocity minus ``C w(t)``. ``None`` compiles a
+specialisation of its own in which the wind code is pruned away (Numba drops ``if wind is
+not None`` branches at typing), so still air runs the windless arithmetic (an all-zero array
+gives the same numbers, with the wind code run). The compiled torque law sees the body velocity
 relative to the air (``Control.air_feedback``, the default; see simulate's ``feedback``).
 
 Also here: the fixed-step classical RK4 of the ROS simulator, one whole publish period (any
@@ -190,8 +192,9 @@ def _mass_and_drift(p, x, ws, t, wind):
         sy += st
 
     wbx, wby, wbz = 0.0, 0.0, 0.0
-    if p.aerodynamics:
-        wbx, wby, wbz = _wind_body(x, t, wind)
+    if wind is not None:
+        if p.aerodynamics:
+            wbx, wby, wbz = _wind_body(x, t, wind)
     cp = math.cos(psi)
     gbx = p.gravity * math.sin(psi)
     gby = p.gravity * (-math.sin(phi) * cp)
@@ -417,14 +420,14 @@ def rhs_torque_batch(p, X, T):
     """dX/dt for a batch of states X (B, S) and torques T (B, n-1) in still air, one core: the
     cost of an evaluation inside compiled code, without the Python call (the benchmark's
     figure)."""
-    return rhs_torque_batch_wind(p, X, T, 0.0, np.zeros(3))
+    return rhs_torque_batch_wind(p, X, T, 0.0, None)
 
 
 @njit(cache=True)
 def prescribed_torque(p, x, theta_ddot):
     """Joint torques (N m) that realise ``theta_ddot`` at state ``x`` in still air (see
     :func:`prescribed_torque_wind`). No checks."""
-    return prescribed_torque_wind(p, x, theta_ddot, 0.0, np.zeros(3))
+    return prescribed_torque_wind(p, x, theta_ddot, 0.0, None)
 
 
 @njit(cache=True)
@@ -621,7 +624,8 @@ Control = namedtuple("Control", [
     "amplitude",     # (B, n-1): alpha_u h, N m, of eq. (6)
     "omega",         # (B,): Omega_u, rad/s (torque undulation or gait)
     "wave_A", "wave_phase", "wave_link1",      # eq. (7): A, 2 pi j / n (j = 1..n), link 1 too
-    "wind",          # (B, L): each trajectory's wind, flat encoding (Wind.to_array, zero-padded)
+    "wind",          # (B, L): each trajectory's wind, flat encoding (Wind.to_array, zero-
+                     # padded), or None: still air for all (the pruned specialisation)
     "air_feedback",  # bool: the torque law sees the body velocity relative to the air
 ])
 
@@ -658,21 +662,38 @@ def _wave(ctl, b, t, nj, th, thd, thdd):
 
 
 @njit(cache=True)
+def _wind_row(winds, b):
+    """Row b of the per-trajectory winds, or None (still air for the whole batch)."""
+    if winds is None:
+        return None
+    return winds[b]
+
+
+@njit(cache=True)
+def _air_feedback_state(y, t, wind, ybuf):
+    """ybuf = y with v - C w(t); False (ybuf untouched) when no air moves at t."""
+    if wind is None:
+        return False
+    wbx, wby, wbz = _wind_body(y, t, wind)
+    if wbx == 0.0 and wby == 0.0 and wbz == 0.0:
+        return False
+    for i in range(y.size):
+        ybuf[i] = y[i]
+    ybuf[6] -= wbx
+    ybuf[7] -= wby
+    ybuf[8] -= wbz
+    return True
+
+
+@njit(cache=True)
 def _f(p, ctl, b, t, y, dy, ws, tau, ybuf, th, thd):
-    wind = ctl.wind[b]
+    wind = _wind_row(ctl.wind, b)
     if ctl.mode == 0:
-        fed = y
-        if ctl.air_feedback:
-            wbx, wby, wbz = _wind_body(y, t, wind)
-            if wbx != 0.0 or wby != 0.0 or wbz != 0.0:
-                # What the law sees: v - C w(t), the velocity relative to the air.
-                for i in range(y.size):
-                    ybuf[i] = y[i]
-                ybuf[6] -= wbx
-                ybuf[7] -= wby
-                ybuf[8] -= wbz
-                fed = ybuf
-        _torque(ctl, b, t, fed, tau)
+        # What the law sees: v - C w(t), the velocity relative to the air (air_feedback).
+        if ctl.air_feedback and _air_feedback_state(y, t, wind, ybuf):
+            _torque(ctl, b, t, ybuf, tau)
+        else:
+            _torque(ctl, b, t, y, tau)
         _rhs_torque(p, y, tau, dy, ws, t, wind)
     else:
         nj = p.n - 1
@@ -1094,31 +1115,29 @@ def warm_up():
     x = np.zeros(12 + 2 * 2)
     x[6] = 1.0
     z = np.zeros(2)
-    still = np.zeros(3)
     gusty = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 2.0, 0.0, 1.0, 0.0, 9.0, 9.0])
-    for wind in (still, gusty):
+    for wind in (None, gusty):
         rhs_torque(p, x, z, 0.5, wind)
         rhs_prescribed(p, x, z, 0.5, wind)
         rhs_torque_batch_wind(p, x[None, :], np.zeros((1, 2)), 0.5, wind)
         rk4_period_torque(p, x, z, 1e-3, 1, 0.5, wind)
         prescribed_torque_wind(p, x, z, 0.5, wind)
-        outputs_wind(p, x, z, np.zeros(22 + 5 * 2 + 3 * 4 + 2 * 3 + 3 * 3), 0.5, wind)
         rk4_period_prescribed(p, x, z, z.copy(), z.copy(), 1e-3, 1, 0.5, wind)
-        wind_velocity(wind, 0.5)
+    outputs_wind(p, x, z, np.zeros(22 + 5 * 2 + 3 * 4 + 2 * 3 + 3 * 3), 0.5, gusty)
+    wind_velocity(gusty, 0.5)
     rhs_torque_batch(p, x[None, :], np.zeros((1, 2)))
     prescribed_torque(p, x, z)
     outputs(p, x, z, np.zeros(22 + 5 * 2 + 3 * 4 + 2 * 3 + 3 * 3))
     for mode in (0, 1):
-        for air in (True, False):
-            ctl = passive_control(3, 1, mode=mode)._replace(wind=gusty[None, :],
-                                                             air_feedback=air)
+        for winds in (None, gusty[None, :]):
+            ctl = passive_control(3, 1, mode=mode)._replace(wind=winds)
             run_batch(p, ctl, x[None, :], 0.01, 1e-6, 1e-8, np.radians(80.0), True,
                       np.array([0.0]))
 
 
 def passive_control(n_links, batch_size, mode=0):
     """A Control with zero gains (mode 0) or a zero-amplitude wave (mode 1), in still air
-    (``wind`` zeros (B, 3)), the law fed the air-relative velocity."""
+    (``wind`` None), the law fed the air-relative velocity."""
     nj = n_links - 1
     idx = reduced_indices(n_links)
     nr = idx.size
@@ -1127,7 +1146,7 @@ def passive_control(n_links, batch_size, mode=0):
         xr_e=np.zeros(nr), tau_e=np.zeros(nj), amplitude=np.zeros((batch_size, nj)),
         omega=np.zeros(batch_size), wave_A=0.0,
         wave_phase=2.0 * np.pi * np.arange(1, n_links + 1) / n_links, wave_link1=False,
-        wind=np.zeros((batch_size, 3)), air_feedback=True)
+        wind=None, air_feedback=True)
 
 
 def run_batch(p, ctl, X0, t_final, rtol, atol, limit, stop_on_divergence, t_samples):

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .errors import ModelInputError
-from .wind import Wind, stack_arrays
+from .wind import stack_arrays
 
 #: Stability criterion of the paper: diverged if |phi| or |psi| reaches this (deg).
 DIVERGENCE_ANGLE_DEG = 80.0
@@ -119,9 +119,13 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
 
     _check_feedback(feedback)
     if winds is None:
-        wind = np.ascontiguousarray(np.tile(model.wind._array, (batch_size, 1)))
+        wind = None if model.wind.is_still else np.tile(model.wind._array, (batch_size, 1))
     else:
-        wind = np.ascontiguousarray(stack_arrays(winds, batch_size), dtype=np.float64)
+        wind = stack_arrays(winds, batch_size)
+        if not np.any(wind):
+            wind = None     # still air for all: the compiled specialisation without wind
+    if wind is not None:
+        wind = np.ascontiguousarray(wind, dtype=np.float64)
     base = passive_control(model.n, batch_size, mode=0 if gait is None else 1)._replace(
         wind=wind, air_feedback=feedback == "air")
     if gait is not None:
@@ -500,7 +504,7 @@ def rk4_period(model, x, dt, n_sub, tau=None, shape=None, t0=0.0):
     from .fast import rk4_period_prescribed, rk4_period_torque
 
     f64 = np.ascontiguousarray
-    wind = model.wind._array
+    wind = model._wind_array(model.wind)
     if shape is None:
         return rk4_period_torque(model._plant, f64(x, dtype=np.float64),
                                  f64(tau, dtype=np.float64), float(dt), int(n_sub), float(t0),
