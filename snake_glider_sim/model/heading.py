@@ -431,7 +431,7 @@ class HeadingController:
         TurnSetting, a tuple of them (fastest first) or None; default: measured by
         :func:`calibrate_turns` (about 1 s).
     on_band_rad : float, rad (default 5 deg).  long_way_band_rad : float, rad (default 45 deg).
-    settle_s : float, s (default 3).  tilt_gate_rad : float, rad (default 30 deg).
+    settle_s : float, s (default 3).  tilt_gate_rad : float, rad (default 20 deg).
     fine_band_rad : float, rad (default 20 deg): a turn that starts with a smaller error uses
         the direction's fine (last) setting, a larger one its fastest (first).
     yaw_max_deviation_rad, yaw_error_limit_rad : float, rad (law "yaw_feedback"; default
@@ -448,7 +448,7 @@ class HeadingController:
 
     def __init__(self, model, fixed_point=None, goal_heading_rad=0.0, law="undulation",
                  turns=None, on_band_rad=math.radians(5.0), long_way_band_rad=math.radians(45.0),
-                 settle_s=3.0, tilt_gate_rad=math.radians(30.0),
+                 settle_s=3.0, tilt_gate_rad=math.radians(20.0),
                  fine_band_rad=math.radians(20.0),
                  yaw_max_deviation_rad=math.radians(10.0),
                  yaw_error_limit_rad=math.radians(20.0), predict="simulate",
