@@ -476,7 +476,7 @@ def output_layout(n_links):
 @njit(cache=True)
 def outputs(p, x, effort, out):
     """:func:`outputs_wind` in still air (the layout and meaning of ``out`` are there)."""
-    return outputs_wind(p, x, effort, out, 0.0, np.zeros(3))
+    return outputs_wind(p, x, effort, out, 0.0, None)
 
 
 @njit(cache=True)
@@ -490,7 +490,7 @@ def outputs_wind(p, x, effort, out, t, wind):
     (inertial), angle of attack and sweep at each link centre (rad) and the aerodynamic force
     on each link (inertial, N). Angles in radians. Returns False if any number is not finite
     (``out`` is then not to be published). At time ``t`` (s) in the wind ``wind`` (flat
-    encoding): angle of attack, sweep and aerodynamic force use the velocity relative to the
+    encoding, or None for still air): angle of attack, sweep and aerodynamic force use the velocity relative to the
     air; the velocities reported stay inertial."""
     n = p.n
     nj = n - 1
@@ -511,7 +511,9 @@ def outputs_wind(p, x, effort, out, t, wind):
     o_aoa = o_pts + 3 * (n + 1)
     o_sw = o_aoa + n
     o_F = o_sw + n
-    wbx, wby, wbz = _wind_body(x, t, wind)
+    wbx, wby, wbz = 0.0, 0.0, 0.0
+    if wind is not None:
+        wbx, wby, wbz = _wind_body(x, t, wind)
     for i in range(3):
         out[i] = x[i]
         out[7 + i] = x[3 + i]
