@@ -12,8 +12,17 @@ chunks of ``chunk_size`` bytes, so a SIGKILL loses at most the unfinished chunk 
 metadata.yaml (replay reads such a folder front to back).
 
 Time: like ``ros2 bag record --use-sim-time``, with ``-p use_sim_time:=true`` the log time of
-each message is the node's clock driven by ``/clock``, so a run faster than real time is
-stored (and plays) on the simulation timeline; the publish time is the sender's timestamp.
+each message is the simulation time at its reception (the newest ``/clock`` received before
+it), so a run faster than real time is stored (and plays) on the simulation timeline;
+without, the wall time of its reception. The publish time is the sender's timestamp.
+
+Taking the messages: not one executor callback per message (each a wake-up of this process,
+~0.35 ms of CPU next to a lockstep simulator on few cores: benchmarks/bench_stack.py) but in
+batches, POLL_HZ times a wall second: a timer takes every queued message of every topic,
+orders them by their DDS reception time and writes them. The log time does not depend on
+when the batch is taken: it is computed from the reception times (the clock value in effect
+at each reception, as the node's clock would have read it in a callback then). The readers'
+queues (QOS, 1000 deep) hold ~1 s of a 1 kHz stack between two polls.
 
 Outputs are never overwritten by accident: an existing ``output`` is refused unless
 ``overwrite:=true``; the default name ``bags/rosbag2_YYYY_MM_DD-HH_MM_SS`` is created
@@ -32,10 +41,12 @@ import json
 import os
 import re
 import shutil
+import struct
 import sys
 
 from . import common
 
+from rclpy.callback_groups import CallbackGroup  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E402
                        ReliabilityPolicy)
@@ -54,12 +65,28 @@ _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "i
 #: The recorder's own subscription: reliable, deep enough for a burst of a lockstep run.
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: Batches of queued messages taken per wall second (see the module docstring).
+POLL_HZ = 50.0
 #: rosbag2's metadata format written here (Jazzy and Kilted write 9).
 BAG_VERSION = 9
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 #: Set when writing failed; main() then exits non-zero (the bag is incomplete).
 _WRITE_FAILED = []
+
+
+class _Polled(CallbackGroup):
+    """Entities no executor waits on or runs: the recorder's poll timer takes their messages
+    (in batches, see the module docstring)."""
+
+    def can_execute(self, entity):
+        return False
+
+    def beginning_execution(self, entity):
+        return False
+
+    def ending_execution(self, entity):
+        pass
 
 
 class RecordError(ValueError):
@@ -163,6 +190,15 @@ def _yaml(obj):
 
 
 # ----------------------------------------------------------------------------- CDR
+def clock_ns(cdr):
+    """Nanoseconds of a serialised rosgraph_msgs/Clock (int32 sec, uint32 nanosec after the
+    encapsulation header), or None when the bytes cannot be one."""
+    if len(cdr) < 12 or cdr[0] != 0 or cdr[1] not in (0, 1):
+        return None
+    sec, nanosec = struct.unpack_from("<iI" if cdr[1] == 1 else ">iI", cdr, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
 def _import_type(ros_type):
     pkg, sub, name = ros_type.split("/")
     module = __import__(f"{pkg}.{sub}", fromlist=[name])
@@ -324,15 +360,39 @@ class RecordNode(Node):
         self.start_ns = self.end_ns = None
         self.run_meta = {str(k): str(v) for k, v in run_meta.items()}
         self.channels = {}
+        self.sim_time = self.get_parameter("use_sim_time").value is True
+        self._sim_now_ns = 0  # the newest /clock taken (sim time before the first: 0)
+        self._pending = []  # taken, received after the last cut: written by the next poll
+        polled = _Polled()
+        # rclpy's own /clock subscription (use_sim_time) would wake this process per clock
+        # message: taken by the poll too, its newest message keeps the node's clock right.
+        self._time_source_subs = [sub for sub in self.subscriptions
+                                  if sub.topic_name == common.CLOCK_TOPIC]
+        for sub in self._time_source_subs:
+            polled.add_entity(sub)
+            sub.callback_group = polled
+        self._subs = []  # (channel or None: a clock read only for the time, subscription)
         for topic in topics:
             ros_type = DEFAULT_TOPICS[topic]
             schema_id = self.writer.register_schema(
                 name=ros_type, encoding="ros2msg", data=schema_text(ros_type).encode())
             ch = _Channel(self.resolve_topic_name(topic), ros_type, schema_id)
+            ch.is_state = ros_type.endswith("/ChainState")
+            ch.is_clock = topic == common.CLOCK_TOPIC
             self.channels[topic] = ch
-            self.create_subscription(_import_type(ros_type), topic, self._callback(ch), QOS,
-                                     raw=True)
-        clock = "sim time (/clock)" if self.get_parameter("use_sim_time").value else "wall"
+            self._subs.append((ch, self.create_subscription(
+                _import_type(ros_type), topic, lambda m: None, QOS, raw=True,
+                callback_group=polled)))
+        if self.sim_time and common.CLOCK_TOPIC not in topics:
+            self._subs.append((None, self.create_subscription(
+                _import_type(DEFAULT_TOPICS[common.CLOCK_TOPIC]), common.CLOCK_TOPIC,
+                lambda m: None, QOS, raw=True, callback_group=polled)))
+        # (a wall-clock timer: with use_sim_time the node's clock is set by the poll itself)
+        from rclpy.clock import Clock, ClockType
+
+        self.create_timer(1.0 / POLL_HZ, common.guarded(self, self.poll),
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        clock = "sim time (/clock)" if self.sim_time else "wall"
         self.get_logger().info(f"recording {len(topics)} topics to {folder} "
                                f"(log time: {clock} clock)")
 
@@ -345,33 +405,69 @@ class RecordNode(Node):
             metadata={"offered_qos_profiles": _yaml(ch.qos) if ch.qos else "",
                       "topic_type_hash": type_hash(ch.ros_type)})
 
-    def _callback(self, ch):
-        is_state = ch.ros_type.endswith("/ChainState")
+    def poll(self):
+        """Take every queued message and write those received up to now, in reception order
+        (the rest, received while the queues were being drained, go with the next poll)."""
+        import time
 
-        def cb(data, info):
-            if self.write_error is not None:
-                self.lost += 1
+        cut = time.time_ns()  # (rmw's reception times are of this clock)
+        for sub in self._time_source_subs:
+            newest = None
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, False)
+                if got is None:
+                    break
+                newest = got[0]
+            if newest is not None:
+                sub.callback(newest)
+        taken = self._pending
+        for ch, sub in self._subs:
+            for _ in range(QOS.depth):
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+                if got is None:
+                    break
+                data, info = got
+                # (no reception time from the middleware: taken now, written now)
+                taken.append((info.get("received_timestamp") or cut, ch, data, info))
+        taken.sort(key=lambda m: m[0])
+        k = 0
+        while k < len(taken) and taken[k][0] <= cut:
+            k += 1
+        self._pending = taken[k:]
+        for received, ch, data, info in taken[:k]:
+            self._write(received, ch, data, info)
+
+    def _write(self, received_ns, ch, data, info):
+        if ch is None or ch.is_clock:
+            clock = clock_ns(data)
+            if clock is not None:
+                self._sim_now_ns = clock
+            if ch is None:
                 return
-            now = self.get_clock().now().nanoseconds
-            try:
-                if ch.id is None:
-                    self._register(ch)
-                ch.count += 1
-                self.writer.add_message(ch.id, log_time=now, data=data,
-                                        publish_time=info.get("source_timestamp") or now,
-                                        sequence=ch.count)
-            except OSError as exc:  # disk full, device gone: say so, keep the counts
-                ch.count -= 1
-                self.lost += 1
-                self.write_error = exc
-                self.get_logger().error(f"writing {self.path} failed ({exc.strerror or exc}); "
-                                        "recording stopped, further messages are lost")
-                return
-            self.start_ns = now if self.start_ns is None else min(self.start_ns, now)
-            self.end_ns = now if self.end_ns is None else max(self.end_ns, now)
-            if is_state:
-                self._check_sequence(data, info.get("publisher_gid"))
-        return cb
+        if self.write_error is not None:
+            self.lost += 1
+            return
+        now = self._sim_now_ns if self.sim_time else received_ns
+        try:
+            if ch.id is None:
+                self._register(ch)
+            ch.count += 1
+            self.writer.add_message(ch.id, log_time=now, data=data,
+                                    publish_time=info.get("source_timestamp") or now,
+                                    sequence=ch.count)
+        except OSError as exc:  # disk full, device gone: say so, keep the counts
+            ch.count -= 1
+            self.lost += 1
+            self.write_error = exc
+            self.get_logger().error(f"writing {self.path} failed ({exc.strerror or exc}); "
+                                    "recording stopped, further messages are lost")
+            return
+        self.start_ns = now if self.start_ns is None else min(self.start_ns, now)
+        self.end_ns = now if self.end_ns is None else max(self.end_ns, now)
+        if ch.is_state:
+            self._check_sequence(data, info.get("publisher_gid"))
 
     def _check_sequence(self, data, gid):
         key = bytes(gid.get("data", b"")) if isinstance(gid, dict) else repr(gid)
@@ -413,6 +509,12 @@ class RecordNode(Node):
     def close(self):
         if self.closed:
             return
+        # What is still queued or pending (the last ~1/POLL_HZ s): taken and written first.
+        with contextlib.suppress(Exception):
+            self.poll()
+        for received, ch, data, info in self._pending:
+            self._write(received, ch, data, info)
+        self._pending = []
         self.closed = True
         meta = dict(self.run_meta)
         meta.update({f"count:{ch.topic}": str(ch.count) for ch in self.channels.values()})
