@@ -8,8 +8,10 @@ find_package(geometry_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ChainState.msg"
+  "msg/HeadingStatus.msg"
   "msg/JointCommand.msg"
   "srv/Reset.srv"
+  "srv/StartGust.srv"
   "srv/Step.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )

@@ -1,4 +1,5 @@
-"""Controller nodes: ``ros2 run snake_glider_control lqr | torque_undulation | kinematic_gait``.
+"""Controller nodes: ``ros2 run snake_glider_control lqr | torque_undulation | kinematic_gait |
+heading``.
 
 Each subscribes to the simulator's ``state`` and answers every state with one
 ``joint_command`` stamped with that state's time (so a lockstep simulator can advance). The
@@ -119,6 +120,10 @@ class ControllerNode(Node):
         if not all(np.all(np.isfinite(a)) for a in arrays):
             return self._refuse("law", "the law gives a non-finite command for this state")
         self.pub.publish(self._encoder.encode(sec, nanosec, *arrays))
+        self.after_command(sec, nanosec)
+
+    def after_command(self, sec, nanosec):
+        """Called after each command (stamp sec, nanosec) is published; a law's own topics."""
 
     def fill(self, cmd, t, x):
         """Set the command's value arrays from the law at (t, x)."""
@@ -161,6 +166,7 @@ class ControllerNode(Node):
         if not np.all(np.isfinite(values)):
             return self._refuse("law", "the law gives a non-finite command for this state")
         self.pub.publish(cmd)
+        self.after_command(msg.header.stamp.sec, msg.header.stamp.nanosec)
 
 
 class LQRNode(ControllerNode):
@@ -223,6 +229,188 @@ class KinematicGaitNode(ControllerNode):
         return L @ th, L @ thd, L @ thdd
 
 
+class HeadingNode(ControllerNode):
+    """The heading law of snake_glider_sim.model.heading (HeadingController: LQR about the
+    fixed point plus torque undulation switched by the heading error, law ``undulation``; or
+    the LQR with a yaw term, law ``yaw_feedback``), toward a goal heading.
+
+    Heading (model.heading): atan2(V_Y, V_X) of the centre-of-mass velocity, inertial frame,
+    counter-clockwise seen from above. Goal: parameter ``goal_heading_deg`` (start-up and run
+    time) and topic ``heading_goal`` (std_msgs/Float64, **radians**), both in the frame of
+    ``goal_frame``: ``absolute`` (the heading itself) or ``initial`` (relative to the heading
+    of the first state after the controller starts or the simulator resets: "turn by"). The
+    last one received counts. Publishes ``heading_status`` (snake_glider_msgs/HeadingStatus,
+    absolute angles, rad) with each command, stamped with the state's time.
+    """
+
+    min_links = 3
+    #: Largest |goal| accepted, rad (deg for the parameter: the same angle); beyond it a
+    #: float keeps too few digits below one turn to wrap it meaningfully.
+    MAX_GOAL_RAD = 1.0e6
+    GOAL_TOPIC = "heading_goal"
+    STATUS_TOPIC = "heading_status"
+    FRAMES = ("absolute", "initial")
+
+    def __init__(self):
+        self.law = None
+        self._checked = False
+        self._h0 = None          # heading of the first state of this run (goal_frame initial)
+        self._t_last = None
+        self._law_now = None
+        self.goals_refused = 0
+        self._goal_logged = -math.inf
+        super().__init__("heading")
+        self._declare_and_check()
+        from std_msgs.msg import Float64
+
+        from snake_glider_msgs.msg import HeadingStatus
+
+        self._status_type = HeadingStatus
+        self.status_pub = self.create_publisher(HeadingStatus, self.STATUS_TOPIC, 10)
+        self.create_subscription(Float64, self.GOAL_TOPIC,
+                                 common.guarded(self, self._on_goal), 10)
+        self.add_on_set_parameters_callback(
+            common.guarded(self, self._on_set_parameters, parameters=True))
+        self.get_logger().info(
+            f"heading: law {self.law_name}, goal {self._goal_deg:g} deg "
+            f"({self.goal_frame}), goal topic '{self.GOAL_TOPIC}' (std_msgs/Float64, rad)")
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_and_check(self):
+        if self._checked:
+            return
+        from snake_glider_sim.model.heading import LAWS
+
+        self._checked = True
+        self.declare_parameter("goal_heading_deg", 0.0)
+        self.declare_parameter("goal_frame", "absolute")
+        self.declare_parameter("law", "undulation")
+        self.declare_parameter("settle_s", 3.0)
+        self.declare_parameter("on_band_deg", 5.0)
+        g = self.get_parameter
+        self._goal_deg = self._check_goal(g("goal_heading_deg").value, "parameter goal_heading_deg",
+                                          "deg")
+        self.goal_frame = g("goal_frame").value
+        if self.goal_frame not in self.FRAMES:
+            raise ModelInputError(f"parameter goal_frame must be one of {self.FRAMES}, got "
+                                  f"{self.goal_frame!r}")
+        self.law_name = g("law").value
+        if self.law_name not in LAWS:
+            raise ModelInputError(f"parameter law must be one of {LAWS}, got "
+                                  f"{self.law_name!r}")
+        self.settle_s = self._check_range(g("settle_s").value, "settle_s", 1e-3, 1e4, "s")
+        self.on_band_deg = self._check_range(g("on_band_deg").value, "on_band_deg", 0.01, 90.0,
+                                             "deg")
+
+    @staticmethod
+    def _check_range(value, name, lo, hi, unit):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not (math.isfinite(value) and lo <= value <= hi):
+            raise ModelInputError(f"parameter {name} must be a number in {lo:g}..{hi:g} {unit}, "
+                                  f"got {value!r}")
+        return float(value)
+
+    def _check_goal(self, value, what, unit):
+        limit = self.MAX_GOAL_RAD if unit == "rad" else math.degrees(self.MAX_GOAL_RAD)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ModelInputError(f"{what} must be a number ({unit}), got {value!r}")
+        if not math.isfinite(value) or abs(value) > limit:
+            raise ModelInputError(f"{what} must be finite and within +-{limit:g} {unit}, "
+                                  f"got {value!r}")
+        return float(value)
+
+    def _on_set_parameters(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        new_goal = None
+        for p in params:
+            if p.name == "goal_heading_deg":
+                try:
+                    new_goal = self._check_goal(p.value, "parameter goal_heading_deg", "deg")
+                except ModelInputError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+            elif p.name in ("goal_frame", "law", "settle_s", "on_band_deg", "n_links") and \
+                    p.value != self.get_parameter(p.name).value:
+                return SetParametersResult(
+                    successful=False, reason=f"{p.name} cannot change at run time; restart the "
+                                             "heading controller with the new value")
+        if new_goal is not None:
+            self._set_goal_deg(new_goal, "parameter goal_heading_deg")
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ goal
+    def _on_goal(self, msg):
+        try:
+            goal = self._check_goal(msg.data, f"{self.GOAL_TOPIC} (std_msgs/Float64)", "rad")
+        except ModelInputError as exc:
+            self.goals_refused += 1
+            now = time.monotonic()
+            if now - self._goal_logged >= self.LOG_EVERY_S:
+                self._goal_logged = now
+                self.get_logger().error(f"goal refused: {exc}; the goal stays "
+                                        f"{self._goal_deg:g} deg [{self.goals_refused} refused "
+                                        "so far]")
+            return
+        self._set_goal_deg(math.degrees(goal), f"topic {self.GOAL_TOPIC}")
+
+    def _set_goal_deg(self, goal_deg, source):
+        self._goal_deg = goal_deg
+        self._apply_goal()
+        self.get_logger().info(f"goal heading {goal_deg:g} deg ({self.goal_frame}) from "
+                               f"{source}")
+
+    def _apply_goal(self):
+        """Give the law the absolute goal (goal_frame initial: once the first heading is
+        known)."""
+        if self.law is None:
+            return
+        if self.goal_frame == "initial":
+            if self._h0 is None:
+                return  # (applied at the first state)
+            self.law.set_goal(self._h0 + math.radians(self._goal_deg))
+        else:
+            self.law.set_goal(math.radians(self._goal_deg))
+
+    # ------------------------------------------------------------------ the law
+    def build(self, model):
+        from snake_glider_sim.model.heading import HeadingController
+
+        self._declare_and_check()
+        self.law = HeadingController(model, law=self.law_name, settle_s=self.settle_s,
+                                     on_band_rad=math.radians(self.on_band_deg))
+        self._h0 = None
+        self._apply_goal()
+
+    def values(self, t, x):
+        """(joint torques, N m,) of the heading law at (t, x)."""
+        from snake_glider_sim.model.heading import heading
+
+        if self.law is not self._law_now or (self._t_last is not None
+                                             and t < self._t_last - 1e-9):
+            # A new chain, or the simulator was reset (its time went back): a new run.
+            self._law_now = self.law
+            self.law.reset()
+            self._h0 = None
+        if self._h0 is None:
+            self._h0 = float(heading(self.model, x))
+            self._apply_goal()
+        self._t_last = t
+        return (np.asarray(self.law(t, x), dtype=float),)
+
+    def after_command(self, sec, nanosec):
+        st = self.law.status()
+        msg = self._status_type()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(sec), int(nanosec)
+        msg.turning = bool(st.turning)
+        msg.direction = int(st.direction)
+        msg.heading = float(st.heading_rad)
+        msg.goal_heading = float(st.goal_heading_rad)
+        msg.heading_error = float(st.heading_error_rad)
+        msg.amplitude = float(getattr(st, "amplitude", 0.0))
+        msg.frequency_hz = float(getattr(st, "frequency_hz", 0.0))
+        self.status_pub.publish(msg)
+
+
 def lqr_main(argv=None):
     return common.run_node(LQRNode, argv)
 
@@ -233,3 +421,7 @@ def torque_undulation_main(argv=None):
 
 def kinematic_gait_main(argv=None):
     return common.run_node(KinematicGaitNode, argv)
+
+
+def heading_main(argv=None):
+    return common.run_node(HeadingNode, argv)

@@ -32,3 +32,5 @@ geometry_msgs/Point[] link_points    # n+1 joint positions, head first, inertial
 float64[] angle_of_attack            # per link (at its centre), rad
 float64[] sweep                      # per link, rad
 geometry_msgs/Vector3[] aero_force   # per link, inertial frame, N
+
+geometry_msgs/Vector3 wind_velocity  # air velocity at the stamp (steady wind + gusts), inertial, m/s

@@ -68,6 +68,89 @@ def state_header(cdr):
     return sec, nanosec, cdr[pos], struct.unpack_from(endian + "Q", cdr, step_at)[0]
 
 
+#: Most gusts one simulator holds at a time (the gusts parameter and the start_gust service
+#: together; ended gusts are dropped when a new one starts): bounds the cost of a period.
+MAX_GUSTS = 100
+#: Direction keywords of a gust specification (parse_gusts), resolved against the heading h
+#: of the run's initial state (the direction of its horizontal centre-of-mass velocity):
+#: lateral = horizontal, 90 deg left of h, (-sin h, cos h, 0); vertical = up, (0, 0, 1); a
+#: leading '-' reverses either (-lateral: to the right, -vertical: a down-gust).
+GUST_DIRECTIONS = ("lateral", "vertical")
+GUST_SYNTAX = ("PEAK,LENGTH,DIRECTION,START (m/s, m, lateral|vertical|-lateral|-vertical|X:Y:Z, "
+               "s of sim time), several separated by ';'; or PEAK,LENGTH,X,Y,Z,START")
+
+
+def parse_gusts(text, what="gusts"):
+    """The gusts of a specification string (the sim's ``gusts`` parameter, glide's --gust):
+    a list of (peak_m_s, length_m, direction, start_s), ``direction`` a keyword of
+    GUST_DIRECTIONS (with an optional leading '-') or an (x, y, z) tuple. The syntax only;
+    the values are checked by model.wind.Gust (check_gusts). ModelInputError naming the
+    problem otherwise."""
+    from snake_glider_sim.model import ModelInputError
+
+    if not isinstance(text, str):
+        raise ModelInputError(f"{what} must be a string ({GUST_SYNTAX})")
+    items = [item.strip() for item in text.split(";")]
+    items = [item for item in items if item]
+    if len(items) > MAX_GUSTS:
+        raise ModelInputError(f"{what}: at most {MAX_GUSTS} gusts, got {len(items)}")
+    out = []
+    for k, item in enumerate(items):
+        where = f"{what}: gust {k + 1} {item[:40]!r}"
+        fields = [f.strip() for f in item.split(",")]
+        if len(fields) == 6:
+            fields = [fields[0], fields[1], ":".join(fields[2:5]), fields[5]]
+        if len(fields) != 4:
+            raise ModelInputError(f"{where} must be {GUST_SYNTAX}")
+        numbers = []
+        for name, f in zip(("PEAK", "LENGTH", "START"), (fields[0], fields[1], fields[3])):
+            try:
+                numbers.append(float(f))
+            except ValueError:
+                raise ModelInputError(f"{where}: {name} {f[:20]!r} is not a number") from None
+        d = fields[2].lower()
+        if d.lstrip("-") in GUST_DIRECTIONS and d.count("-") <= 1:
+            direction = d
+        else:
+            parts = d.split(":")
+            try:
+                direction = tuple(float(v) for v in parts)
+            except ValueError:
+                direction = ()
+            if len(direction) != 3:
+                raise ModelInputError(f"{where}: DIRECTION {fields[2][:20]!r} must be lateral, "
+                                      "vertical (either with a leading '-') or X:Y:Z")
+        out.append((numbers[0], numbers[1], direction, numbers[2]))
+    return out
+
+
+def gust_direction(direction, heading_rad):
+    """Inertial (x, y, z) of a parsed gust direction for a run whose initial heading is
+    ``heading_rad`` (see GUST_DIRECTIONS)."""
+    import math
+
+    if not isinstance(direction, str):
+        return tuple(direction)
+    sign = -1.0 if direction.startswith("-") else 1.0
+    if direction.lstrip("-") == "vertical":
+        return (0.0, 0.0, sign)
+    return (-sign * math.sin(heading_rad), sign * math.cos(heading_rad), 0.0)
+
+
+def check_gusts(parsed, heading_rad=0.0, what="gusts"):
+    """model.wind.Gust objects of parse_gusts' output (ModelInputError names the gust)."""
+    from snake_glider_sim.model import ModelInputError
+    from snake_glider_sim.model.wind import Gust
+
+    gusts = []
+    for k, (peak, length, direction, start) in enumerate(parsed):
+        try:
+            gusts.append(Gust(start, peak, length, gust_direction(direction, heading_rad)))
+        except ModelInputError as exc:
+            raise ModelInputError(f"{what}: gust {k + 1}: {exc}") from None
+    return gusts
+
+
 def state_from_msg(model, msg):
     """The model's state vector from a snake_glider_msgs/ChainState (raises on mismatch)."""
     from snake_glider_sim.model import ModelInputError
@@ -279,15 +362,21 @@ def _stamp_parts(t_s):
 
 class StateEncoder:
     """Serialised snake_glider_msgs/ChainState, sensor_msgs/JointState and rosgraph_msgs/Clock
-    of a chain of ``n_links`` links from the vector of :func:`model.fast.outputs` (layout
-    :func:`model.fast.output_layout`): no Python message object, no per-field loop."""
+    of a chain of ``n_links`` links from a vector of ``size`` numbers: those of
+    :func:`model.fast.outputs` (layout :func:`model.fast.output_layout`) followed by the wind
+    velocity (3, ``layout["wind_velocity"]``): no Python message object, no per-field loop."""
 
     FRAME_ID = "world"
 
     def __init__(self, n_links, joint_names):
         from snake_glider_sim.model.fast import output_layout
 
-        self.layout = output_layout(n_links)
+        # fast.outputs' numbers, then the wind at the stamp (inertial, m/s: the simulator
+        # fills it from model.wind, fast.outputs does not).
+        self.layout = dict(output_layout(n_links))
+        end = self.layout["aero_force"].stop
+        self.layout["wind_velocity"] = slice(end, end + 3)
+        self.size = end + 3
         nj = n_links - 1
         w = _CdrWriter()
         self._sec = w.put("i", 0)
@@ -308,7 +397,7 @@ class StateEncoder:
                   ("joint_position", nj, True), ("joint_velocity", nj, True),
                   ("joint_effort", nj, True), ("link_points", 3 * (n_links + 1), True),
                   ("angle_of_attack", n_links, True), ("sweep", n_links, True),
-                  ("aero_force", 3 * n_links, True))
+                  ("aero_force", 3 * n_links, True), ("wind_velocity", 3, False))
         slots = []
         tail = None
         for name, count, seq in fields:

@@ -13,7 +13,14 @@ Topics (relative names): publishes ``state`` (snake_glider_msgs/ChainState),
 ``joint_states`` (sensor_msgs/JointState), ``/clock`` (rosgraph_msgs/Clock); subscribes
 ``joint_command`` (snake_glider_msgs/JointCommand). Services: ``reset``
 (snake_glider_msgs/Reset), ``pause`` and ``resume`` (std_srvs/Trigger), ``step``
-(snake_glider_msgs/Step). Parameters: see README.
+(snake_glider_msgs/Step), ``start_gust`` (snake_glider_msgs/StartGust). Parameters: see README.
+
+Wind (snake_glider_sim.model.wind): the steady wind of the parameters ``wind_x_m_s``,
+``wind_y_m_s``, ``wind_z_m_s`` (inertial, m/s; a change applies at once) plus 1-cosine gusts:
+those of the ``gusts`` parameter (times in sim time since the last reset; they come back after
+every reset) and those started by the ``start_gust`` service (a reset clears them). Each
+period is integrated from its own start time (rk4_period t0=), so a gust is felt when it
+blows; the state's ``wind_velocity`` is the wind at its stamp.
 """
 from __future__ import annotations
 
@@ -34,11 +41,13 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from snake_glider_msgs.msg import ChainState, JointCommand  # noqa: E402
-from snake_glider_msgs.srv import Reset, Step  # noqa: E402
+from snake_glider_msgs.srv import Reset, StartGust, Step  # noqa: E402
 
 from snake_glider_sim.model import (ChainModel, ModelInputError, Parameters,  # noqa: E402
                                     TravellingWaveGait, initial_state)
 from snake_glider_sim.model import fast  # noqa: E402
+from snake_glider_sim.model.heading import heading as chain_heading  # noqa: E402
+from snake_glider_sim.model.wind import MAX_SPEED_M_S, Gust, Wind  # noqa: E402
 from snake_glider_sim.model.simulate import (DIVERGENCE_ANGLE_DEG,  # noqa: E402
                                              passive_initial_state, rk4_period)
 
@@ -89,6 +98,7 @@ MAX_STEP_PERIODS = 1000
 #: node anyway; ~1 ms is what a step cost before the compiled period and byte messages).
 STEP_SPACING_S = 1e-3
 _RESTART = "cannot change at run time; restart the simulator with the new value"
+_STILL = np.zeros(3)  # (the flat wind encoding of still air)
 
 PARAMETERS = {
     "n_links": Spec(3, "number of links", 2, common.MAX_LINKS,
@@ -141,6 +151,17 @@ PARAMETERS = {
                       runtime="rerun_rrd " + _RESTART),
     "coefficient_file": Spec("", "CSV of aoa_deg, cl, cd (empty: Holden et al. 2014 Re 13000); "
                                  "a change applies at the next reset", runtime=NEXT_RESET),
+    "wind_x_m_s": Spec(0.0, "steady wind, inertial X component, m/s (the wind's magnitude "
+                            f"at most {MAX_SPEED_M_S:g} m/s); a change applies at once",
+                       -MAX_SPEED_M_S, MAX_SPEED_M_S),
+    "wind_y_m_s": Spec(0.0, "steady wind, inertial Y component, m/s", -MAX_SPEED_M_S,
+                       MAX_SPEED_M_S),
+    "wind_z_m_s": Spec(0.0, "steady wind, inertial Z component (up), m/s", -MAX_SPEED_M_S,
+                       MAX_SPEED_M_S),
+    "gusts": Spec("", "1-cosine gusts of the run: " + common.GUST_SYNTAX + "; START in sim "
+                      "time since the last reset (they come back after a reset); lateral = "
+                      "horizontal, 90 deg left of the initial state's heading; a change "
+                      "replaces them at once (gusts of the start_gust service stay)"),
     "publish_clock": Spec(True, "publish sim time on /clock; false for a second simulator on "
                                 "the same domain, which then relies on another sim's clock or "
                                 "none", runtime="publish_clock " + _RESTART),
@@ -197,6 +218,14 @@ def validate(cfg):
         raise ModelInputError(f"parameter step_dt ({cfg['step_dt']:g} s) must be at least "
                               f"1/rate_hz / {MAX_SUBSTEPS} ({period / MAX_SUBSTEPS:g} s): at "
                               f"most {MAX_SUBSTEPS} RK4 steps per publish period")
+    steady = [cfg[f"wind_{c}_m_s"] for c in "xyz"]
+    if math.sqrt(sum(v * v for v in steady)) > MAX_SPEED_M_S:
+        raise ModelInputError(f"parameters wind_x_m_s, wind_y_m_s, wind_z_m_s: the wind's "
+                              f"magnitude must not exceed {MAX_SPEED_M_S:g} m/s, got "
+                              f"{math.sqrt(sum(v * v for v in steady)):g}")
+    # (the numbers of every gust; a lateral direction is resolved at the reset)
+    common.check_gusts(common.parse_gusts(cfg["gusts"], "parameter gusts"), 0.0,
+                       "parameter gusts")
     rtf = cfg["real_time_factor"]
     if rtf > 0:
         wall = period / rtf
@@ -244,6 +273,7 @@ class SimNode(Node):
         self.create_service(Trigger, "pause", common.guarded(self, self._on_pause))
         self.create_service(Trigger, "resume", common.guarded(self, self._on_resume))
         self.create_service(Step, "step", common.guarded(self, self._on_step))
+        self.create_service(StartGust, "start_gust", common.guarded(self, self._on_start_gust))
 
         self._rerun = None
         if self.cfg["rerun_rrd"]:
@@ -279,11 +309,18 @@ class SimNode(Node):
         Numba's disk cache (~0.1 s each on first call), not in the first periods."""
         m = self.model
         zero = np.zeros(m.n_joints)
-        rk4_period(m, self.x, 1e-4, 1, tau=zero)
+        rk4_period(m, self.x, 1e-4, 1, tau=zero, t0=self.t)
         s = m.slices
-        rk4_period(m, self.x, 1e-4, 1, shape=(self.x[s["theta"]], self.x[s["theta_dot"]], zero))
-        fast.prescribed_torque(m._plant, self.x, zero)
+        rk4_period(m, self.x, 1e-4, 1, shape=(self.x[s["theta"]], self.x[s["theta_dot"]], zero),
+                   t0=self.t)
+        fast.prescribed_torque_wind(m._plant, self.x, zero, self.t, self._wind_array)
         self._outputs(self.x)
+        if self._wind_array is None:  # (both specialisations: a gust may start later)
+            gusty = Wind((0.0, 0.0, 0.0), (Gust(0.0, 1.0, 1.0),)).to_array()
+            fast.rk4_period_torque(m._plant, self.x, zero, 1e-4, 1, 0.0, gusty)
+            fast.rk4_period_prescribed(m._plant, self.x, self.x[s["theta"]],
+                                       self.x[s["theta_dot"]], zero, 1e-4, 1, 0.0, gusty)
+            fast.prescribed_torque_wind(m._plant, self.x, zero, 0.0, gusty)
 
     # ------------------------------------------------------------------ configuration
     def _open_rerun(self, path):
@@ -340,6 +377,8 @@ class SimNode(Node):
         except ModelInputError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self._params = params_obj  # used by reset_simulation: applies at the next reset
+        wind_changed = any(new[k] != self.cfg[k] for k in
+                           ("wind_x_m_s", "wind_y_m_s", "wind_z_m_s", "gusts"))
         # (lockstep too: as fast as possible, it decides whether the timer or the commands
         # drive the steps)
         restart_timer = (new["rate_hz"], new["real_time_factor"], new["lockstep"]) != \
@@ -347,6 +386,10 @@ class SimNode(Node):
         if new["wait_for_nodes"] != self.cfg["wait_for_nodes"]:
             self._named_ready = False  # (before the next state: check the new names)
         self.cfg = new
+        if wind_changed:
+            self._scheduled = self._parameter_gusts()
+            self._apply_wind()
+            self.get_logger().info(f"wind now {self.model.wind!r}")
         if restart_timer:
             self._start_timer()
         return SetParametersResult(successful=True)
@@ -387,6 +430,12 @@ class SimNode(Node):
         self.model = model
         self.x = x
         self.t = 0.0
+        # Wind: the parameters' steady wind and gusts (a lateral gust relative to this initial
+        # state's heading); the start_gust service's gusts are cleared.
+        self._initial_heading = float(chain_heading(model, x))
+        self._scheduled = self._parameter_gusts()
+        self._started = []
+        self._apply_wind()
         self.steps = 0
         self.status = ChainState.STATUS_RUNNING
         self.effort = np.zeros(model.n_joints)
@@ -406,7 +455,22 @@ class SimNode(Node):
         self.max_command_bytes = 1024 + n_j * (16 + max(map(len, model.joint_names))) \
             + 4 * (16 + 8 * n_j)
         self.encoder = common.StateEncoder(model.n, model.joint_names)
-        self._out = np.empty(self.encoder.layout["aero_force"].stop)
+        self._out = np.empty(self.encoder.size)
+        self._wind_slot = self.encoder.layout["wind_velocity"]
+
+    def _parameter_gusts(self):
+        """The gusts of the gusts parameter, resolved against the initial heading."""
+        return common.check_gusts(common.parse_gusts(self.cfg["gusts"], "parameter gusts"),
+                                  self._initial_heading, "parameter gusts")
+
+    def _apply_wind(self):
+        """model.wind from the parameters' steady wind and the gusts of both sources."""
+        steady = [self.cfg[f"wind_{c}_m_s"] for c in "xyz"]
+        self.model.wind = Wind(steady, tuple(self._scheduled) + tuple(self._started))
+        # The kernels' wind argument: None in still air (their windless specialisation, as
+        # rk4_period passes it); the message numbers take the flat encoding (zeros: still).
+        self._wind_array = self.model._wind_array(self.model.wind)
+        self._wind_out = _STILL if self._wind_array is None else self._wind_array
 
     # ------------------------------------------------------------------ commands
     #: Kinds of refused (or clamped) commands, counted on the diagnostics topic.
@@ -512,6 +576,8 @@ class SimNode(Node):
                   "watchdog_trips": self.watchdog_trips,
                   "status": {0: "running", 1: "diverged", 2: "paused", 3: "failed"}[self.status],
                   "sim_time_s": f"{self.t:.3f}", "published_states": self.published,
+                  "wind_m_s": " ".join(f"{v:.3f}" for v in self.model.wind.velocity(self.t)),
+                  "gusts": len(self.model.wind.gusts),
                   "callback_errors": self.callback_errors}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray()
@@ -630,9 +696,9 @@ class SimNode(Node):
         for _ in range(periods):
             # One compiled call per period: n_sub RK4 steps, the command held (zero-order).
             if self.cfg["command_mode"] == "effort":
-                x, done = rk4_period(m, self.x, dt, n_sub, tau=self.effort)
+                x, done = rk4_period(m, self.x, dt, n_sub, tau=self.effort, t0=self.t)
             else:
-                x, done = rk4_period(m, self.x, dt, n_sub, shape=self.shape_cmd)
+                x, done = rk4_period(m, self.x, dt, n_sub, shape=self.shape_cmd, t0=self.t)
                 if done == n_sub:
                     self.shape_cmd = (x[s["theta"]].copy(), x[s["theta_dot"]].copy(),
                                       self.shape_cmd[2])
@@ -660,15 +726,20 @@ class SimNode(Node):
         """The numbers of the state message for ``x`` (fast.outputs, one compiled call), or
         None if any of them would be non-finite."""
         m = self.model
+        t, wind = float(self.t), self._wind_array
         try:
             effort = self.effort if self.cfg["command_mode"] == "effort" else \
-                fast.prescribed_torque(m._plant, np.ascontiguousarray(x, dtype=np.float64),
-                                       np.ascontiguousarray(self.shape_cmd[2], dtype=np.float64))
-            ok = fast.outputs(m._plant, np.ascontiguousarray(x, dtype=np.float64),
-                              np.ascontiguousarray(effort, dtype=np.float64), self._out)
+                fast.prescribed_torque_wind(
+                    m._plant, np.ascontiguousarray(x, dtype=np.float64),
+                    np.ascontiguousarray(self.shape_cmd[2], dtype=np.float64), t, wind)
+            ok = fast.outputs_wind(m._plant, np.ascontiguousarray(x, dtype=np.float64),
+                                   np.ascontiguousarray(effort, dtype=np.float64), self._out,
+                                   t, self._wind_out)
+            # the wind at the stamp (inertial, m/s): steady part plus the gusts blowing now
+            self._out[self._wind_slot] = m.wind.velocity(t)
         except (ValueError, FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError):
             return None
-        return self._out if ok else None
+        return self._out if ok and np.all(np.isfinite(self._out[self._wind_slot])) else None
 
     def _state_message(self, x):
         """The ChainState for state ``x`` at the current time (a message object, for callers
@@ -753,6 +824,41 @@ class SimNode(Node):
         response.success = True
         response.message = f"reset: n_links={self.model.n}"
         self.publish()
+        return response
+
+    #: Latest delay of a start_gust request, s.
+    MAX_GUST_DELAY_S = 1.0e6
+
+    def _on_start_gust(self, request, response):
+        """Start a 1-cosine gust ``delay_s`` after the current sim time (model.wind.Gust checks
+        the numbers; its message is the refusal's). Gusts that have ended are dropped."""
+        response.success = False
+        delay = float(request.delay_s)
+        if not (math.isfinite(delay) and 0.0 <= delay <= self.MAX_GUST_DELAY_S):
+            response.message = (f"start_gust refused: delay_s must be in 0..{self.MAX_GUST_DELAY_S:g} s, "
+                                f"got {delay!r}")
+            return response
+        speed = float(request.encounter_speed_m_s)
+        extra = {} if speed == 0.0 else {"encounter_speed_m_s": speed}
+        try:
+            gust = Gust(self.t + delay, float(request.peak_m_s), float(request.length_m),
+                        tuple(float(v) for v in request.direction), **extra)
+        except ModelInputError as exc:
+            response.message = f"start_gust refused: {exc}"
+            return response
+        self._started = [g for g in self._started if g.end_s > self.t] + [gust]
+        if len(self._scheduled) + len(self._started) > common.MAX_GUSTS:
+            self._started.pop()
+            response.message = (f"start_gust refused: at most {common.MAX_GUSTS} gusts at a "
+                                "time (the gusts parameter's and this service's together)")
+            return response
+        self._apply_wind()
+        response.success = True
+        response.start_time_s, response.end_time_s = gust.start_s, gust.end_s
+        response.message = (f"gust of {gust.peak_m_s:g} m/s over {gust.length_m:g} m "
+                            f"({gust.duration_s:.3g} s) from t = {gust.start_s:.3f} s, direction "
+                            f"({', '.join(f'{v:.3f}' for v in gust.direction)})")
+        self.get_logger().info(response.message)
         return response
 
     def _on_pause(self, request, response):
