@@ -60,7 +60,7 @@ QUICK = {
                  "t_final": 10.0, "phases_deg": [0.0, 180.0]},
     "heading": {"n": [4], "goals_deg": [90.0], "t_final": 15.0,
                 "phi_deg": (0.0, 60.0, 30.0), "psi_deg": (0.0, 60.0, 30.0),
-                "basin_t_final": 6.0},
+                "basin_t_final": 10.0},
 }
 
 
