@@ -194,6 +194,9 @@ class Wind:
         self.gusts = gusts
         rows = [self.steady_m_s] + [g._row() for g in gusts]
         self._array = np.ascontiguousarray(np.concatenate(rows), dtype=np.float64)
+        # (computed once: the right-hand side asks on every call)
+        self._is_steady = all(g.peak_m_s == 0.0 for g in gusts)
+        self._is_still = self._is_steady and not np.any(self.steady_m_s)
 
     @classmethod
     def still(cls):
@@ -212,12 +215,12 @@ class Wind:
     @property
     def is_still(self):
         """True when no air moves at any time (zero steady wind, no gust of non-zero peak)."""
-        return (not np.any(self.steady_m_s)) and all(g.peak_m_s == 0.0 for g in self.gusts)
+        return self._is_still
 
     @property
     def is_steady(self):
         """True when the wind does not change in time (no gust of non-zero peak)."""
-        return all(g.peak_m_s == 0.0 for g in self.gusts)
+        return self._is_steady
 
     def velocity(self, t):
         """Wind velocity (inertial, m/s) at time(s) ``t`` (s): (3,) for a scalar t, (k, 3)
