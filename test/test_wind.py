@@ -401,3 +401,13 @@ def test_still_air_specialisation_equals_the_wind_code_with_zero_wind():
     r_zero = simulate_batch(ctrl.model, x0[None, :], 1.0, ctrl, output_dt=0.1,
                             winds=[calm_gust])
     np.testing.assert_array_equal(r_none.x, r_zero.x)
+
+
+def test_telemetry_still_air_switch():
+    x = ChainModel(3).fixed_point().state
+    windy = ChainModel(3, wind=Wind(STEADY))
+    a = windy.telemetry(x, still_air=True)
+    b = ChainModel(3).telemetry(x)
+    np.testing.assert_array_equal(a.angle_of_attack_deg, b.angle_of_attack_deg)
+    assert np.all(a.wind_velocity == 0.0)
+    assert np.abs(windy.telemetry(x).angle_of_attack_deg - b.angle_of_attack_deg).max() > 1.0

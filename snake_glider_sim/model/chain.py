@@ -608,11 +608,13 @@ class ChainModel:
         """Shape angles theta_2..theta_n from joint angles (inverse of joint_positions)."""
         return np.cumsum(np.asarray(q, dtype=float))
 
-    def telemetry(self, x, t=0.0):
+    def telemetry(self, x, t=0.0, *, still_air=False):
         """Telemetry at state x and time ``t`` (s; only the wind depends on it), see
-        :class:`Telemetry`."""
+        :class:`Telemetry`. ``still_air=True`` ignores ``model.wind`` (for quantities of the
+        still-air plant, such as a fixed point's angles of attack)."""
         t = self._check_time(t)
         x = self.check_state(x)
+        wind_model = Wind.still() if still_air else self._wind
         s = self.slices
         phi, psi, chi = x[s["euler"]]
         C = body_from_inertial(phi, psi, chi)
@@ -623,7 +625,7 @@ class ChainModel:
         Gdot = (self._W * theta_dot[None, :]) @ c[1:]
         vG = v[None, :] + _cross(omega, G) + Gdot
         wj = omega[None, :] + thd[:, None] * _Z[None, :]
-        w_body = self._wind_body(x, t, self._wind)
+        w_body = self._wind_body(x, t, wind_model)
         vA = vG if w_body is None else vG - w_body[None, :]   # relative to the air
         # Per-link angle of attack and sweep at the link centre.
         u_c = np.einsum("ja,ja->j", vA, c)
@@ -641,7 +643,7 @@ class ChainModel:
         vcom_body = vG.mean(axis=0)
         R = C.T  # inertial from body
         vcom = R @ vcom_body
-        wind = self._wind.velocity(t)
+        wind = wind_model.velocity(t)
         return Telemetry(
             link_points=x[s["position"]][None, :] + joints @ C,
             link_directions=e @ C,
