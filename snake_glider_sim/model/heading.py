@@ -56,8 +56,8 @@ LAWS = ("undulation", "yaw_feedback")
 PREDICTIONS = ("simulate", "linear")
 #: Candidate inputs of :func:`calibrate_turns` (normalised amplitude, Hz): the part of the
 #: amplitude x frequency plane where the yaw-rate study finds the fastest turns of both signs.
-CALIBRATION_AMPLITUDES = (0.5, 0.7, 1.0)
-CALIBRATION_FREQUENCIES_HZ = (0.6, 0.8, 1.0, 1.2, 1.4, 1.6)
+CALIBRATION_AMPLITUDES = (0.5, 0.75, 1.0)
+CALIBRATION_FREQUENCIES_HZ = (0.6, 0.7, 0.8, 1.0, 1.2, 1.3, 1.4, 1.6)
 
 
 def _wrap(a):
@@ -408,10 +408,10 @@ class HeadingController:
         half a period of turning later). The input
         (amplitude, frequency) of each direction comes from ``turns`` (default
         :func:`calibrate_turns`): the sign of the yaw rate is chosen by the input, not by the
-        sign of h. After a turn it holds for ``settle_s`` before it may start another (with
-        the band, the hysteresis that keeps it from chattering). If only one direction is
-        available, an error the other way is turned the long way round only when it exceeds
-        ``long_way_band_rad``. A turn starts only while |phi|, |psi| < tilt_gate_rad / 2.
+        sign of h. The direction is the one that gets there first at the measured rates (the
+        long way round when the other is not available or slower, but only for an error
+        above ``long_way_band_rad``). After a turn it holds for ``settle_s`` before it may
+        start another (with the band, the hysteresis that keeps it from chattering). A turn starts only while |phi|, |psi| < tilt_gate_rad / 2.
     "yaw_feedback" (the fix): LQR designed on the reduced state augmented with chi
         (chi_dot of eq. 3 linearised about the fixed point; Bryson weight
         ``1 / yaw_max_deviation_rad^2``), so the yaw error acts through the shape torques:
@@ -432,8 +432,9 @@ class HeadingController:
         :func:`calibrate_turns` (about 1 s).
     on_band_rad : float, rad (default 5 deg).  long_way_band_rad : float, rad (default 45 deg).
     settle_s : float, s (default 3).  tilt_gate_rad : float, rad (default 20 deg).
-    fine_band_rad : float, rad (default 20 deg): a turn that starts with a smaller error uses
-        the direction's fine (last) setting, a larger one its fastest (first).
+    fine_time_s : float, s (default 5): a turn that the direction's fine (last, slowest)
+        setting completes within this time at its measured rate uses it (finer stops for
+        small corrections), a longer one the fastest (first) setting.
     yaw_max_deviation_rad, yaw_error_limit_rad : float, rad (law "yaw_feedback"; default
         10 and 20 deg).
     predict : {"simulate", "linear"}, coast_horizon_s : float, s (law "undulation"): how the
@@ -449,7 +450,7 @@ class HeadingController:
     def __init__(self, model, fixed_point=None, goal_heading_rad=0.0, law="undulation",
                  turns=None, on_band_rad=math.radians(5.0), long_way_band_rad=math.radians(45.0),
                  settle_s=3.0, tilt_gate_rad=math.radians(20.0),
-                 fine_band_rad=math.radians(20.0),
+                 fine_time_s=5.0,
                  yaw_max_deviation_rad=math.radians(10.0),
                  yaw_error_limit_rad=math.radians(20.0), predict="simulate",
                  coast_horizon_s=6.0, lqr_max_torque=BRYSON_MAX_TORQUE,
@@ -466,7 +467,7 @@ class HeadingController:
         if self.on_band_rad >= math.pi or self.long_way_band_rad >= math.pi:
             raise ModelInputError("on_band_rad and long_way_band_rad must be below pi")
         self.settle_s = _check_positive(settle_s, "settle_s", "s")
-        self.fine_band_rad = _check_positive(fine_band_rad, "fine_band_rad", "rad")
+        self.fine_time_s = _check_positive(fine_time_s, "fine_time_s", "s")
         self.tilt_gate_rad = _check_positive(tilt_gate_rad, "tilt_gate_rad", "rad")
         self.yaw_error_limit_rad = _check_positive(yaw_error_limit_rad, "yaw_error_limit_rad",
                                                    "rad")
@@ -618,8 +619,10 @@ class HeadingController:
             d = self._choose(err)
             if d:
                 # The fine input for a small correction, the fastest otherwise.
-                self._setting = self.turns[d][-1] if abs(err) < self.fine_band_rad else \
-                    self.turns[d][0]
+                remaining = float((d * err) % (2 * math.pi))
+                fine = self.turns[d][-1]
+                self._setting = fine if remaining <= self.fine_time_s * abs(
+                    fine.yaw_rate_rad_s) else self.turns[d][0]
                 self._direction, self._t_on, self._half = d, t, 0
                 self._stopping, self._e_prev = False, None
                 self._target = self._h_unwrapped + d * float((d * err) % (2 * math.pi))
@@ -657,14 +660,22 @@ class HeadingController:
         return tau
 
     def _choose(self, err):
-        """Turn direction for a heading error (0: hold)."""
+        """Turn direction for a heading error (0: hold): the available direction that gets
+        there first at its fastest measured rate (the long way round only for an error larger
+        than long_way_band_rad)."""
         if abs(err) <= self.on_band_rad:
             return 0
-        want = 1 if err > 0 else -1
-        if self.turns[want]:
-            return want
-        # Only the other way is available: the long way round, for a large error only.
-        return -want if abs(err) > self.long_way_band_rad else 0
+        best = None
+        for d in (1, -1):
+            if not self.turns[d]:
+                continue
+            remaining = (d * err) % (2 * math.pi)
+            if remaining > math.pi and abs(err) <= self.long_way_band_rad:
+                continue
+            time = remaining / abs(self.turns[d][0].yaw_rate_rad_s)
+            if best is None or time < best[0]:
+                best = (time, d)
+        return 0 if best is None else best[1]
 
 
 def _yaw_augmented_gain(model, lqr, Q, R, yaw_max_deviation_rad):
