@@ -49,7 +49,7 @@ def _numbers(m):
     """Every float of a ChainState."""
     out = [m.head_position.x, m.head_position.y, m.head_position.z, m.orientation.x,
            m.orientation.y, m.orientation.z, m.orientation.w]
-    for v in (m.head_velocity, m.angular_velocity, m.com_velocity):
+    for v in (m.head_velocity, m.angular_velocity, m.com_velocity, m.wind_velocity):
         out += [v.x, v.y, v.z]
     for arr in (m.euler, m.roll_pitch_yaw, m.shape_angle, m.shape_rate, m.joint_position,
                 m.joint_velocity, m.joint_effort, m.angle_of_attack, m.sweep):
@@ -118,6 +118,9 @@ STARTUP_ATTACKS = [
     # the sim is the clock: on sim time it would wait for itself forever
     (["-p", "use_sim_time:=true"], "use_sim_time must be false for the simulator"),
     (["-p", "rerun_rrd:=/nonexistent_dir/run.rrd"], "parameter rerun_rrd: cannot write"),
+    (["-p", "wind_x_m_s:=1e300"], "wind_x_m_s must be in -100..100"),
+    (["-p", "wind_x_m_s:=70.0", "-p", "wind_z_m_s:=-80.0"], "the wind's magnitude must not exceed"),
+    (["-p", "gusts:=3,10,sideways,4"], "DIRECTION 'sideways' must be lateral"),
     (["--params-file", "/nonexistent/params.yaml"], "file not found"),
     (["--params-file", "{tmp}/malformed.yaml"], "not valid YAML"),
     (["--params-file", "{tmp}/big_n.yaml"], "n_links must be in 2..100"),
@@ -188,6 +191,10 @@ RUNTIME_ATTACKS = [
     ("coefficient_file", "/etc/passwd", "first line is not a header"),
     ("coefficient_file", "/nonexistent/table.csv", "file not found"),
     ("use_sim_time", True, "use_sim_time must be false for the simulator"),
+    ("wind_y_m_s", -1e300, "wind_y_m_s must be in -100..100"),
+    ("wind_z_m_s", float("inf"), "wind_z_m_s must be in"),
+    ("gusts", "1,1e-300,vertical,0", "gust 1: gust duration length_m / encounter_speed_m_s"),
+    ("gusts", "x" * 100000, "gusts must be a string of at most 4096 characters"),
 ]
 
 

@@ -176,6 +176,12 @@ def spin_until_shutdown(node):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except SystemError as exc:
+        # SIGINT's KeyboardInterrupt raised while a compiled (Numba) call runs comes out as
+        # "returned a result with an exception set", the KeyboardInterrupt as its cause: the
+        # requested shutdown too. Anything else is re-raised.
+        if not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            raise
     except rclpy_implementation.RCLError:
         # A signal shuts the context down while a callback is running (a publish, a wait
         # set): that is the requested shutdown, not a failure. Anything else is re-raised.

@@ -36,7 +36,10 @@ import time
 # (a child gets STOP_TIMEOUTS seconds to exit after SIGINT, then after SIGTERM)
 from .processes import STOP_TIMEOUTS, die_with_parent, stop_group
 
-CONTROLLERS = ("lqr", "torque_undulation", "kinematic_gait")
+CONTROLLERS = ("lqr", "torque_undulation", "kinematic_gait", "heading")
+#: Laws of the heading controller (snake_glider_sim.model.heading.LAWS; not imported here:
+#: glide's first imports must load fast).
+HEADING_LAWS = ("undulation", "yaw_feedback")
 #: Signals that stop glide (and everything it started).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 STATE_TOPIC = "state"  # relative: the namespace moves it (common.STATE_TOPIC)
@@ -253,8 +256,12 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
               output=None, rrd=True, domain_id=None, real_time_factor=0.0, lockstep=True,
               controller_params=None, timeout_s=600.0, quiet=False, namespace=None,
               publish_clock=True, overwrite=False, signals=None, markers=True,
-              markers_rate_hz=30.0):
+              markers_rate_hz=30.0, gusts="", goal_deg=None, heading_law=None):
     """Run sim + controller + recorder; return a dict summary.
+
+    ``gusts``: the sim's gusts parameter (common.GUST_SYNTAX; '' none). ``goal_deg``,
+    ``heading_law`` (controller "heading" only): the turn, deg, relative to the heading of
+    the initial state (the controller's goal_frame "initial"), and the law.
 
     Raises ValueError (bad arguments, nothing started), RuntimeError (a process failed; all
     stopped) or, when ``signals`` (installed handlers) saw a stop signal, Interrupted with
@@ -264,6 +271,29 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     if not isinstance(duration, (int, float)) or not math.isfinite(duration) or \
             not 0 < duration <= 1e6:
         raise ValueError(f"--duration must be in (0, 1e6] s of sim time, got {duration!r}")
+    controller_params = dict(controller_params or {})
+    if controller == "heading":
+        if goal_deg is not None:
+            if not isinstance(goal_deg, (int, float)) or not math.isfinite(goal_deg) or \
+                    abs(goal_deg) > 1e6:
+                raise ValueError(f"--goal-deg must be a finite number of degrees (at most 1e6 "
+                                 f"in magnitude), got {goal_deg!r}")
+            controller_params.update(goal_heading_deg=float(goal_deg), goal_frame="initial")
+        if heading_law is not None:
+            if heading_law not in HEADING_LAWS:
+                raise ValueError(f"--heading-law must be one of {HEADING_LAWS}, got "
+                                 f"{heading_law!r}")
+            controller_params["law"] = heading_law
+    elif goal_deg is not None or heading_law is not None:
+        raise ValueError("--goal-deg and --heading-law need --controller heading")
+    if gusts:
+        from . import common
+        from snake_glider_sim.model import ModelInputError
+
+        try:  # (the numbers now, before anything starts; the sim resolves 'lateral')
+            common.check_gusts(common.parse_gusts(gusts, "--gust"), 0.0, "--gust")
+        except ModelInputError as exc:
+            raise ValueError(str(exc)) from None
     signals = signals or _Signals()  # not installed: only the Python default handlers act
     domain, domain_source = resolve_domain(domain_id)
     namespace = normalise_namespace(namespace)
@@ -289,9 +319,14 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     }
     if not publish_clock:
         sim_params["publish_clock"] = "false"
+    if gusts:
+        # (a start-up parameter: the same command gives the same bag; quoted: a string)
+        sim_params["gusts"] = f"'{gusts}'"
     meta = {"controller": controller, "n_links": n_links, "duration_s": duration,
             "phi_i_deg": phi_deg, "psi_i_deg": psi_deg, "real_time_factor": real_time_factor,
             "lockstep": lockstep, "namespace": namespace or "/", **(controller_params or {})}
+    if gusts:
+        meta["gusts"] = gusts
     rec_params = {"output": bag, "metadata_json": json.dumps(json.dumps(meta)),
                   # log_time from the sim's /clock; without it (a second sim on the domain)
                   # wall time, as another sim's clock says nothing about this one.
@@ -437,6 +472,9 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             "roll_deg": math.degrees(msg.roll_pitch_yaw[0]),
             "pitch_deg": math.degrees(msg.roll_pitch_yaw[1]),
             "phi_deg": math.degrees(msg.euler[0]), "psi_deg": math.degrees(msg.euler[1]),
+            # heading (model.heading): direction of the horizontal centre-of-mass velocity
+            "heading_deg": math.degrees(math.atan2(msg.com_velocity.y, msg.com_velocity.x)),
+            "wind_m_s": (msg.wind_velocity.x, msg.wind_velocity.y, msg.wind_velocity.z),
         })
         if rrd:
             phase("writing the .rrd")
@@ -541,6 +579,20 @@ def _main(argv, signals):
                          "markers, for RViz and Foxglove)")
     ap.add_argument("--markers-rate-hz", type=float, default=30.0,
                     help="display rate of the markers, Hz of sim time (default 30)")
+    ap.add_argument("--goal-deg", type=float, default=None,
+                    help="--controller heading: turn by this many degrees from the heading of "
+                         "the initial state (+ left, counter-clockwise seen from above); "
+                         "default 0 (hold the initial heading)")
+    ap.add_argument("--heading-law", choices=HEADING_LAWS, default=None,
+                    help="--controller heading: 'undulation' (torque undulation switched by "
+                         "the heading error, the paper's proposal; default) or 'yaw_feedback' "
+                         "(LQR with a yaw term)")
+    ap.add_argument("--gust", action="append", default=[], metavar="PEAK,LENGTH,DIRECTION,START",
+                    help="a 1-cosine gust: peak speed m/s, full length m (duration = length / "
+                         "9 m/s), direction lateral (horizontal, 90 deg left of the initial "
+                         "heading), vertical (up), -lateral, -vertical, or X,Y,Z (inertial, Z "
+                         "up; e.g. 3,10,0,1,0,4), start in s of sim time; repeat for more "
+                         "(e.g. --gust 3,10,lateral,4)")
     ap.add_argument("--no-clock", action="store_true",
                     help="the sim does not publish /clock (another sim on the domain does); "
                          "the recorder then stamps with wall time")
@@ -560,7 +612,8 @@ def _main(argv, signals):
                       not args.no_lockstep, namespace=ns if ns is not None else ros_ns,
                       publish_clock=not args.no_clock, overwrite=args.overwrite,
                       signals=signals, markers=not args.no_markers,
-                      markers_rate_hz=args.markers_rate_hz)
+                      markers_rate_hz=args.markers_rate_hz, gusts=";".join(args.gust),
+                      goal_deg=args.goal_deg, heading_law=args.heading_law)
     except ValueError as exc:
         print(f"glide: error: {exc}", file=sys.stderr)
         return 2
@@ -570,7 +623,8 @@ def _main(argv, signals):
     print(f"glide ({args.controller}, n = {args.n_links}) from phi_i = {args.phi_deg:g}, "
           f"psi_i = {args.psi_deg:g} deg: {s['status']} at t = {s['final_time_s']:.2f} s")
     print(f"  final roll {s['roll_deg']:.2f} deg, pitch {s['pitch_deg']:.2f} deg "
-          f"(link 1: phi {s['phi_deg']:.2f}, psi {s['psi_deg']:.2f} deg)")
+          f"(link 1: phi {s['phi_deg']:.2f}, psi {s['psi_deg']:.2f} deg), heading "
+          f"{s['heading_deg']:.1f} deg")
     print(f"  ROS domain {s['domain_id']} ({s['domain_source']}), namespace {s['namespace']}")
     rec = s.get("recorded")
     print(f"  bag:   {s['bag']}" + (f"  ({rec} messages)" if rec is not None else ""))

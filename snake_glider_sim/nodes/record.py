@@ -59,6 +59,8 @@ DEFAULT_TOPICS = {
     common.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
     common.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
     "markers": "visualization_msgs/msg/MarkerArray",  # the markers node (3D for RViz, Foxglove)
+    "heading_status": "snake_glider_msgs/msg/HeadingStatus",  # the heading controller
+    "heading_goal": "std_msgs/msg/Float64",  # its goal, rad (when someone publishes one)
 }
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"}

@@ -9,9 +9,13 @@ Logs, on a sim-time duration timeline ``sim_time``: the chain in 3D (``world/cha
 strip of the joints, ``world/head_trail``, the ground ``world/ground``; the links as boxes of
 the real chord, the head and the lift/drag arrows in the frame ``world/glider`` that follows
 the centre of mass), roll/pitch/yaw (``plots/angles/*``), centre-of-mass
-velocity (``plots/com_velocity/*``), joint angles and torques (``plots/joints/*``), and angle
-of attack per link (``plots/angle_of_attack/*``), with a blueprint that lays out the views
-(``blueprint()``: a 3D view following the chain, a world view, the plots).
+velocity (``plots/com_velocity/*``), joint angles and torques (``plots/joints/*``), angle
+of attack per link (``plots/angle_of_attack/*``), the wind (``world/glider/wind``, an arrow at
+the centre of mass, and ``plots/wind/*``), the heading (``plots/heading/heading``) and, when the
+recording has the heading controller's ``heading_status``, its goal (``world/glider/
+heading_goal``, a horizontal arrow from the centre of mass, and ``plots/heading/goal``) and
+error (``plots/heading/error``), with a blueprint that lays out the views (``blueprint()``: a
+3D view following the chain, a world view, the plots).
 Bad files (missing, empty, truncated, not MCAP, no snake_glider state) give a one-line error.
 """
 from __future__ import annotations
@@ -44,6 +48,15 @@ FOLLOW_EYE_M = (-0.42, -0.48, 0.38)
 TRAIL_POINTS = 2000
 #: Metres of velocity arrow per m/s in the follow view.
 VELOCITY_SCALE_S = 0.02
+#: Metres of wind arrow per m/s in the follow view (a 3 m/s gust: 0.15 m, about half the
+#: length of the 3-chain), and in the world view.
+WIND_SCALE_S = 0.05
+WORLD_WIND_SCALE_S = 1.0
+#: Length of the heading goal arrow in the follow view, m.
+GOAL_ARROW_M = 0.3
+#: Topic of the heading controller's status (any namespace) and its type.
+HEADING_STATUS_TOPIC = "heading_status"
+HEADING_STATUS = "snake_glider_msgs/msg/HeadingStatus"
 
 
 class Trail(list):
@@ -102,6 +115,8 @@ def plot_views():
         rrb.TimeSeriesView(origin="plots/com_velocity", name="CoM velocity (m/s)"),
         rrb.TimeSeriesView(origin="plots/joints", name="joints (deg, mN m)"),
         rrb.TimeSeriesView(origin="plots/angle_of_attack", name="angle of attack (deg)"),
+        rrb.TimeSeriesView(origin="plots/heading", name="heading, goal, error (deg)"),
+        rrb.TimeSeriesView(origin="plots/wind", name="wind (m/s, inertial)"),
     ]
 
 
@@ -187,6 +202,20 @@ def log_state(rec, msg, trail, forces=True):
     rec.log(f"{FOLLOW_FRAME}/velocity", rr.Arrows3D(
         origins=[[0.0, 0.0, 0.0]], vectors=[VELOCITY_SCALE_S * g["com_velocity"]],
         radii=0.002, colors=viz.TRAIL_RGB))
+    wind = viz.wind_vector(msg)
+    if wind is not None:
+        # the air's velocity at the centre of mass (the field is uniform), drawn even when
+        # zero so that a gust's start and end show as the arrow growing and vanishing
+        rec.log(f"{FOLLOW_FRAME}/wind", rr.Arrows3D(
+            origins=[[0.0, 0.0, 0.0]], vectors=[WIND_SCALE_S * wind], radii=0.004,
+            colors=viz.WIND_RGB))
+        if isinstance(trail, Trail):
+            rec.log("world/wind", rr.Arrows3D(origins=[com], vectors=[WORLD_WIND_SCALE_S * wind],
+                                              radii=0.05, colors=viz.WIND_RGB))
+        for name, value in zip(("x", "y", "z"), wind):
+            rec.log(f"plots/wind/{name}", rr.Scalars(float(value)))
+    vel = g["com_velocity"]
+    rec.log("plots/heading/heading", rr.Scalars(math.degrees(math.atan2(vel[1], vel[0]))))
     for name, value in zip(("roll", "pitch", "yaw"), msg.roll_pitch_yaw):
         rec.log(f"plots/angles/{name}", rr.Scalars(math.degrees(value)))
     v = msg.com_velocity
@@ -199,8 +228,69 @@ def log_state(rec, msg, trail, forces=True):
         rec.log(f"plots/angle_of_attack/link_{k + 1}", rr.Scalars(math.degrees(aoa)))
 
 
-def log_states(rec, states, bp=None):
-    """Blueprint, the ground under the whole recording (static), then every state.
+def log_heading_status(rec, msg):
+    """One snake_glider_msgs/HeadingStatus at its time: the goal as a horizontal arrow from
+    the centre of mass (``world/glider/heading_goal``, in the follow frame) and the goal and
+    the error on ``plots/heading`` (deg)."""
+    import rerun as rr
+
+    from . import viz
+
+    rec.set_time("sim_time", duration=msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+    goal = float(msg.goal_heading)
+    rec.log(f"{FOLLOW_FRAME}/heading_goal", rr.Arrows3D(
+        origins=[[0.0, 0.0, 0.0]], vectors=[[GOAL_ARROW_M * math.cos(goal),
+                                             GOAL_ARROW_M * math.sin(goal), 0.0]],
+        radii=0.003, colors=viz.GOAL_RGB, labels=["goal"]))
+    rec.log("plots/heading/goal", rr.Scalars(math.degrees(goal)))
+    rec.log("plots/heading/error", rr.Scalars(math.degrees(float(msg.heading_error))))
+    rec.log("plots/heading/turning", rr.Scalars(10.0 if msg.turning else 0.0))
+
+
+def heading_statuses(path, warnings=None):
+    """The finite HeadingStatus messages of a recording (topic ``heading_status`` in any
+    namespace), in file order; [] when it has none. Damage is a warning, never an error:
+    the states are the recording, the status an extra."""
+    from mcap.records import Channel, Message, Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    from . import bag
+
+    warnings = [] if warnings is None else warnings
+    out, factory = [], DecoderFactory()
+    try:
+        for file in bag.bag_files(path, []):
+            schemas, channels, decoders = {}, {}, {}
+            for record in bag._records(file, warnings, lambda: len(out) or 1):
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    schema = schemas.get(record.schema_id)
+                    if (record.topic == HEADING_STATUS_TOPIC or record.topic.endswith(
+                            "/" + HEADING_STATUS_TOPIC)) and schema is not None and \
+                            schema.name == HEADING_STATUS and record.message_encoding == "cdr":
+                        channels[record.id] = schema
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    schema = channels[record.channel_id]
+                    try:
+                        dec = decoders.get(schema.id)
+                        if dec is None:
+                            dec = decoders[schema.id] = factory.decoder_for("cdr", schema)
+                        msg = dec(record.data)
+                        ok = all(math.isfinite(v) for v in (msg.goal_heading, msg.heading_error)) \
+                            and msg.header.stamp.sec >= 0
+                    except Exception:  # noqa: BLE001  (the file's fault)
+                        ok = False
+                    if ok:
+                        out.append(msg)
+    except ReplayError as exc:
+        warnings.append(f"heading status not read: {exc}")
+    return out
+
+
+def log_states(rec, states, bp=None, statuses=()):
+    """Blueprint, the ground under the whole recording (static), then every state (and
+    every heading status of ``statuses``).
 
     ``states`` is a list, or a callable returning a fresh iterator over them (so that a long
     recording is streamed twice, for the ground's extent and for the states, rather than
@@ -222,6 +312,8 @@ def log_states(rec, states, bp=None):
         trail = Trail(fixed_level_m=level)
     for msg in again():
         log_state(rec, msg, trail)
+    for msg in statuses:
+        log_heading_status(rec, msg)
 
 
 def mcap_to_rrd(mcap_path, rrd_path, topic=None):
@@ -238,13 +330,15 @@ def mcap_to_rrd(mcap_path, rrd_path, topic=None):
         last[0] = stream
         return iter(stream)
     last = [None]
+    status_warnings = []
+    statuses = heading_statuses(mcap_path, status_warnings)
     rec = rr.RecordingStream("snake_glider_replay")
     rec.save(rrd_path)
-    log_states(rec, states)
+    log_states(rec, states, statuses=statuses)
     rec.flush()
     rec.disconnect()
     stream = last[0]
-    return stream.count, ("; ".join(dict.fromkeys(stream.warnings)) or None)
+    return stream.count, ("; ".join(dict.fromkeys(stream.warnings + status_warnings)) or None)
 
 
 #: Where ``--serve`` listens: loopback only; the ports are the defaults of --grpc-port and

@@ -166,7 +166,7 @@ PARAMETERS = {
                                 "the same domain, which then relies on another sim's clock or "
                                 "none", runtime="publish_clock " + _RESTART),
 }
-#: Longest string parameter, characters (a path).
+#: Longest string parameter, characters (a path, a gust list).
 MAX_STRING = 4096
 
 
@@ -201,7 +201,7 @@ def check_value(name, value, what="parameter"):
             raise ModelInputError(f"{what} {name} must be one of {spec.choices}, "
                                   f"got {_show(value)}")
         if len(value) > MAX_STRING or "\0" in value:
-            raise ModelInputError(f"{what} {name} must be a path of at most {MAX_STRING} "
+            raise ModelInputError(f"{what} {name} must be a string of at most {MAX_STRING} "
                                   f"characters without NUL")
     return value
 

@@ -34,10 +34,22 @@ FORCE_RGB = (40, 120, 230)
 SPINE_RGB = (70, 35, 10)
 TRAIL_RGB = (150, 150, 160)
 GROUND_RGB = (110, 140, 90)
+WIND_RGB = (0, 170, 170)
+GOAL_RGB = (230, 180, 0)
 
 
 def _vec(v):
     return np.array([v.x, v.y, v.z], dtype=float)
+
+
+def wind_vector(msg):
+    """(3,) wind velocity of a ChainState (inertial, m/s), or None for a recording made
+    before the field existed or with a non-finite value."""
+    w = getattr(msg, "wind_velocity", None)
+    if w is None:
+        return None
+    v = _vec(w)
+    return v if np.all(np.isfinite(v)) else None
 
 
 def chain_points(msg):
