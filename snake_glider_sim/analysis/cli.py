@@ -40,7 +40,7 @@ DEFAULTS = {
     "yaw-rate": {"n": [3, 4], "amplitudes": (0.1, 1.0, 0.05), "frequencies_hz": (0.4, 2.4, 0.1),
                  "t_final": 20.0, "phases_deg": [0.0, 90.0, 180.0, 270.0]},
     "heading": {"n": [3, 4], "goals_deg": [30.0, 90.0, 180.0, -90.0],
-                "laws": ["undulation", "yaw_feedback"], "t_final": 90.0,
+                "laws": ["undulation_naive", "undulation", "yaw_feedback"], "t_final": 90.0,
                 "phi_deg": (0.0, 90.0, 10.0), "psi_deg": (0.0, 90.0, 10.0),
                 "basin_goal_deg": 90.0, "basin_t_final": 30.0},
 }
@@ -59,6 +59,7 @@ QUICK = {
     "yaw-rate": {"amplitudes": (0.5, 1.0, 0.5), "frequencies_hz": (0.8, 1.4, 0.6),
                  "t_final": 10.0, "phases_deg": [0.0, 180.0]},
     "heading": {"n": [4], "goals_deg": [90.0], "t_final": 15.0,
+                "laws": ["undulation", "yaw_feedback"],
                 "phi_deg": (0.0, 60.0, 30.0), "psi_deg": (0.0, 60.0, 30.0),
                 "basin_t_final": 10.0},
 }
@@ -107,8 +108,9 @@ def build_parser():
             p.add_argument("--goals-deg", type=float, nargs="+",
                            help=f"goal changes from the fixed point, deg (default "
                                 f"{d['goals_deg']})")
-            p.add_argument("--laws", nargs="+", choices=("undulation", "yaw_feedback"),
-                           help="heading laws (default both)")
+            p.add_argument("--laws", nargs="+",
+                           choices=("undulation_naive", "undulation", "yaw_feedback"),
+                           help=f"heading laws (default {' '.join(d['laws'])})")
             p.add_argument("--basin-goal-deg", type=float,
                            help=f"goal change of the upright-share sweep (default "
                                 f"{d['basin_goal_deg']:g})")

@@ -243,8 +243,9 @@ def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
     from matplotlib.colors import ListedColormap
 
     fig, axes = plt.subplots(len(ns), 2 + len(laws), figsize=(4.6 * (2 + len(laws)),
-                                                              3.9 * len(ns)), squeeze=False)
-    styles = {"undulation": "-", "yaw_feedback": "--"}
+                                                              4.4 * len(ns)), squeeze=False)
+    fig.subplots_adjust(hspace=0.55, wspace=0.3)
+    styles = {"undulation": "-", "yaw_feedback": "--", "undulation_naive": ":"}
     for r, n in enumerate(ns):
         for law in laws:
             for k, g in enumerate(goals):
@@ -255,12 +256,15 @@ def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
                                 styles.get(law, ":"), color=f"C{k}", lw=0.8)
         for g in goals:
             axes[r, 0].axhspan(g - 5, g + 5, color="0.85", zorder=0)
-        axes[r, 0].set_title(f"n = {n}: heading turned (solid undulation, dashed yaw "
-                             "feedback)", fontsize=9)
+        axes[r, 0].set_title(f"n = {n}: heading turned (deg); solid undulation,\ndashed yaw "
+                             "feedback, dotted naive undulation; grey: goal +- 5 deg",
+                             fontsize=8)
         axes[r, 0].set_xlabel("t (s)")
         axes[r, 0].set_ylabel("deg")
-        axes[r, 0].legend(fontsize=6, ncol=2)
-        axes[r, 1].set_title(f"n = {n}: max(|phi|, |psi|)", fontsize=9)
+        if r == 0:
+            axes[r, 0].legend(fontsize=6, ncol=2, loc="upper left",
+                              bbox_to_anchor=(0.0, -0.18), frameon=False)
+        axes[r, 1].set_title(f"n = {n}: max(|phi|, |psi|) (deg)", fontsize=9)
         axes[r, 1].set_xlabel("t (s)")
         axes[r, 1].set_ylabel("deg")
         for c, law in enumerate(laws):
@@ -275,8 +279,9 @@ def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
             ax.pcolormesh(_edges(phi), _edges(psi), grid.T,
                           cmap=ListedColormap([ORANGE, "#ffd92f", GREEN]), vmin=-0.5,
                           vmax=2.5, shading="flat")
-            ax.set_title(f"n = {n}, {law} to {basin_goal:+g} deg: green reached, yellow "
-                         "upright, orange diverged", fontsize=8)
+            ax.set_title(f"n = {n}, {law}, goal {basin_goal:+g} deg from each start\n"
+                         "green: reached (5 deg), yellow: upright, orange: diverged",
+                         fontsize=8)
             ax.set_xlabel("phi_i (deg)")
             ax.set_ylabel("psi_i (deg)")
     fig.suptitle("Heading control by switched torque undulation (paper, section 4) and by a "

@@ -61,11 +61,21 @@ def _lqr(n, max_effort, lqr_max_torque):
                                                Q=Q, R=R)
 
 
+#: Laws of the heading study: name -> HeadingController keywords.
+LAW_OPTIONS = {
+    "undulation": {"law": "undulation"},
+    # The paper's proposal taken literally: off at the first zero of the sine once the goal
+    # is reached, no coast predicted.
+    "undulation_naive": {"law": "undulation", "predict": "none"},
+    "yaw_feedback": {"law": "yaw_feedback"},
+}
+
+
 @lru_cache(maxsize=8)
 def _heading_controller(n, law, max_effort, lqr_max_torque):
     model = ChainModel(n)
-    return model, HeadingController(model, law=law, lqr_max_torque=lqr_max_torque,
-                                    max_effort=max_effort)
+    return model, HeadingController(model, lqr_max_torque=lqr_max_torque,
+                                    max_effort=max_effort, **LAW_OPTIONS[law])
 
 
 # ---------------------------------------------------------------------------- task kinds

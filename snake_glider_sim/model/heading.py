@@ -53,7 +53,7 @@ from .simulate import DIVERGENCE_ANGLE_DEG, initial_state, rk4_period, simulate_
 #: Laws of :class:`HeadingController`.
 LAWS = ("undulation", "yaw_feedback")
 #: How the "undulation" law predicts the coast after switch-off.
-PREDICTIONS = ("simulate", "linear")
+PREDICTIONS = ("simulate", "linear", "none")
 #: Candidate inputs of :func:`calibrate_turns` (normalised amplitude, Hz): the part of the
 #: amplitude x frequency plane where the yaw-rate study finds the fastest turns of both signs.
 CALIBRATION_AMPLITUDES = (0.5, 0.75, 1.0)
@@ -437,8 +437,8 @@ class HeadingController:
         small corrections), a longer one the fastest (first) setting.
     yaw_max_deviation_rad, yaw_error_limit_rad : float, rad (law "yaw_feedback"; default
         10 and 20 deg).
-    predict : {"simulate", "linear"}, coast_horizon_s : float, s (law "undulation"): how the
-        coast is predicted (:meth:`predicted_coast_rad`; default simulate, 6 s).
+    predict : {"simulate", "linear", "none"}, coast_horizon_s : float, s (law "undulation"):
+        how the coast is predicted (:meth:`predicted_coast_rad`; default simulate, 6 s).
     lqr_max_torque : float, N m, Bryson torque of R (default lqr.BRYSON_MAX_TORQUE).
     max_effort : float, N m, effort of normalised amplitude 1 (eq. A.3).
 
@@ -557,9 +557,12 @@ class HeadingController:
         ``predict="simulate"``: LQR alone flown from ``x`` for ``coast_horizon_s`` with the
         compiled batch integrator (a few ms); ``"linear"``: the chi change of the linearised
         LQR recovery (:func:`coast_weights`) plus the change of heading - chi back to its
-        fixed-point value (it misses up to ~10 deg of a 40 deg coast for n = 4).
+        fixed-point value (it misses up to ~10 deg of a 40 deg coast for n = 4); ``"none"``:
+        0 (the paper's proposal taken literally: off when the goal is reached).
         """
         x = self.model.check_state(x)
+        if self.predict == "none":
+            return 0.0
         h = float(heading(self.model, x))
         if self.predict == "linear":
             dchi = float(self._coast_w @ (x[self.model.reduced_indices] - self.lqr.xr_e))
