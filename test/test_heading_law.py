@@ -76,6 +76,12 @@ def test_mean_yaw_rate_fits_a_line_through_the_ripple():
     assert np.isnan(mean_yaw_rate(t, h, 10.0)[1])
     with pytest.raises(ModelInputError):
         mean_yaw_rate(t, h, 19.99)
+    # A large ripple at the undulation frequency biases a plain line; line + harmonics not.
+    ripple = 0.3 * t + 0.15 * np.sin(2 * np.pi * 0.4 * t + 1.0) + 0.05 * np.cos(
+        2 * np.pi * 0.8 * t)
+    plain = mean_yaw_rate(t, ripple, 10.0)
+    fitted = mean_yaw_rate(t, ripple, 10.0, frequency_hz=0.4)
+    assert abs(plain - 0.3) > 1e-3 and fitted == pytest.approx(0.3, abs=1e-9)
 
 
 def test_yaw_rate_does_not_depend_on_the_sign_of_h(models):

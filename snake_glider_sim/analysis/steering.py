@@ -5,8 +5,9 @@ and 6) produces from the fixed point (velocity 2 % above it, figure 3's small de
 an amplitude x frequency grid, for h and for -h (compiled Dormand-Prince batch), plus a
 phase check (the sine shifted by 0, 90, 180, 270 deg, flown at the control rate). The rate is
 the slope of a least-squares line through the unwrapped heading (direction of the horizontal
-CoM velocity, :mod:`snake_glider_sim.model.heading`) over the second half of the run; the
-slopes over the two quarters of that window say whether the transient is over.
+CoM velocity, :mod:`snake_glider_sim.model.heading`; with three harmonics of the
+undulation frequency in the fit, so the ripple does not bias it) over the second half of the
+run; the slopes over the two halves of that window say whether the transient is over.
 
 ``heading``: the heading controller of :mod:`snake_glider_sim.model.heading`, both laws
 ("undulation": the paper's switched torque undulation; "yaw_feedback": the LQR with a yaw
@@ -24,8 +25,8 @@ from functools import lru_cache
 import numpy as np
 
 from ..model import ChainModel, ModelInputError, initial_state, torque_undulation_controller
-from ..model.heading import (HeadingController, flipped_h, heading, measure_yaw_rates,
-                             mirror_fixed_point, simulate_zoh)
+from ..model.heading import (HeadingController, flipped_h, heading, mean_yaw_rate,
+                             measure_yaw_rates, mirror_fixed_point, simulate_zoh)
 from ..model.lqr import default_weights, undulation_alpha
 from ..model.simulate import DIVERGENCE_ANGLE_DEG
 from . import figures
@@ -134,9 +135,8 @@ def evaluate_yaw_phase(task):
         if run.diverged:
             out.append([np.nan, 1.0])
             continue
-        sel = run.t >= task["fit_from_s"]
-        slope = np.polyfit(run.t[sel], run.heading_rad[sel], 1)[0]
-        out.append([math.degrees(slope), 0.0])
+        slope = mean_yaw_rate(run.t, run.heading_rad, task["fit_from_s"], f)
+        out.append([math.degrees(float(slope)), 0.0])
     return np.array(out)
 
 
@@ -289,7 +289,8 @@ def run_yaw_rate(opts, runner):
             f"n = {n}: {cells.shape[0]} cells ({len(amps)} amplitudes {amps[0]:g}..{amps[-1]:g} "
             f"x {len(freqs)} frequencies {freqs[0]:g}..{freqs[-1]:g} Hz), {opts.t_final:g} s "
             f"from the fixed point (+{100 * opts.velocity_deviation:g} % velocity), rate = "
-            f"slope of the unwrapped heading over t >= {fit_from:g} s; diverged "
+            f"slope of a line + 3 harmonics fitted to the unwrapped heading over t >= "
+            f"{fit_from:g} s; diverged "
             f"{int(np.sum(~ok))}",
             f"  mean yaw rate (h): {np.nanmin(plus):+.2f} .. {np.nanmax(plus):+.2f} deg/s; "
             f"largest {plus.flat[kmax]:+.2f} deg/s at amplitude {A.flat[kmax]:g}, "
@@ -299,7 +300,7 @@ def run_yaw_rate(opts, runner):
             f"(right), {int(ok.sum()) - pos - neg} in between",
             f"  h -> -h: largest |rate(-h) - rate(h)| {dmax:.3f} deg/s; the sign flips in "
             f"{flips} of {int(both.sum())} cells",
-            f"  transient check: |rate over 1st quarter - 2nd quarter| of the window: median "
+            f"  transient check: |rate over the 1st - the 2nd half of the window|: median "
             f"{np.nanmedian(steady):.3f}, max {np.nanmax(steady):.3f} deg/s",
         ]
         picks = [(A.flat[kmax], F.flat[kmax])]

@@ -149,22 +149,43 @@ def heading_offset(model, fixed_point):
     return float(_wrap(heading(model, x) - x[5]))
 
 
-def mean_yaw_rate(t, heading_rad, fit_from_s):
+def mean_yaw_rate(t, heading_rad, fit_from_s, frequency_hz=None, harmonics=3):
     """Mean yaw rate (rad/s): slope of the least-squares line through the unwrapped heading
-    over ``t >= fit_from_s`` (after the transient). ``heading_rad`` may have leading axes
-    (one row per trajectory, the last axis along ``t``); rows with a NaN in the fit window
-    give NaN."""
+    over ``t >= fit_from_s`` (after the transient).
+
+    With ``frequency_hz`` (of the undulation) the fit also has sines and cosines of the first
+    ``harmonics`` multiples of it, so that the ripple within a cycle does not bias the slope
+    (a plain line through a few cycles of a large ripple is off by up to a few tenths of a
+    deg/s). ``heading_rad`` may have leading axes (one row per trajectory, the last axis along
+    ``t``; then ``frequency_hz`` is a number or one per row); rows with a NaN in the window give
+    NaN.
+    """
     t = np.asarray(t, dtype=float)
     h = np.asarray(heading_rad, dtype=float)
     sel = t >= fit_from_s
-    if sel.sum() < 3:
-        raise ModelInputError(f"mean_yaw_rate: need at least 3 samples at t >= {fit_from_s} s")
+    if sel.sum() < 3 + 2 * harmonics:
+        raise ModelInputError(f"mean_yaw_rate: too few samples at t >= {fit_from_s} s")
     ts = t[sel] - t[sel].mean()
     hs = h[..., sel]
+    lead = hs.shape[:-1]
+    hs = hs.reshape(-1, ts.size)
     bad = ~np.all(np.isfinite(hs), axis=-1)
     hs = np.unwrap(np.where(np.isfinite(hs), hs, 0.0), axis=-1)
-    slope = (hs * ts).sum(-1) / (ts * ts).sum()
-    return np.where(bad, np.nan, slope)
+    if frequency_hz is None:
+        slope = (hs * ts).sum(-1) / (ts * ts).sum()
+    else:
+        f = np.broadcast_to(np.asarray(frequency_hz, dtype=float).ravel()
+                            if np.ndim(frequency_hz) else float(frequency_hz), (hs.shape[0],))
+        slope = np.empty(hs.shape[0])
+        for b in range(hs.shape[0]):
+            cols = [np.ones_like(ts), ts]
+            for k in range(1, harmonics + 1):
+                if f[b] > 0:
+                    w = 2 * np.pi * k * f[b]
+                    cols += [np.sin(w * t[sel]), np.cos(w * t[sel])]
+            coef = np.linalg.lstsq(np.column_stack(cols), hs[b], rcond=None)[0]
+            slope[b] = coef[1]
+    return np.where(bad, np.nan, slope).reshape(lead)
 
 
 def mirror_state(model, x):
@@ -199,11 +220,12 @@ class YawRates:
     Attributes
     ----------
     amplitude, frequency_hz : (k,) the cells (normalised amplitude, Hz).
-    yaw_rate_rad_s : (k,) mean yaw rate over ``t >= fit_from_s`` (NaN where diverged).
+    yaw_rate_rad_s : (k,) mean yaw rate over ``t >= fit_from_s`` (NaN where diverged): line
+        plus three harmonics of the undulation frequency fitted to the unwrapped heading.
     yaw_rate_first_rad_s, yaw_rate_second_rad_s : (k,) the same over the first and the second
         half of that window (their difference says whether the transient is over).
     diverged : (k,) bool.  peak_phi_rad, peak_psi_rad : (k,).
-    ripple_rad : (k,) peak-to-peak heading about the fitted line in the window.
+    ripple_rad : (k,) peak-to-peak heading about the fitted mean line in the window.
     altitude_rate_m_s : (k,) mean dZ/dt of the head over the window.
     """
 
@@ -268,9 +290,9 @@ def measure_yaw_rates(model, controller, amplitudes, frequencies_hz, t_final=20.
     hd = heading(model, np.where(np.isfinite(r.x), r.x, 0.0))
     hd[~np.isfinite(r.x[..., 0])] = np.nan
     mid = 0.5 * (fit_from_s + t_final)
-    rate = mean_yaw_rate(r.t, hd, fit_from_s)
-    first = mean_yaw_rate(r.t[r.t <= mid], hd[:, r.t <= mid], fit_from_s)
-    second = mean_yaw_rate(r.t, hd, mid)
+    rate = mean_yaw_rate(r.t, hd, fit_from_s, f)
+    first = mean_yaw_rate(r.t[r.t <= mid], hd[:, r.t <= mid], fit_from_s, f)
+    second = mean_yaw_rate(r.t, hd, mid, f)
     sel = r.t >= fit_from_s
     ts = r.t[sel]
     uw = np.unwrap(np.where(np.isfinite(hd[:, sel]), hd[:, sel], 0.0), axis=-1)
