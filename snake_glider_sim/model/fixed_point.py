@@ -152,7 +152,7 @@ def _finish(model, x, family=None):
     M, f = model._terms(0.0, 0.0, x[6:9], x[9:12], x[model.slices["theta"]],
                         np.zeros(model.n_joints))
     tau = -np.linalg.solve(model.torque_map, f[6:])
-    tel = model.telemetry(x)
+    tel = model.telemetry(x, still_air=True)
     return FixedPoint(state=x, torque=tau, angle_of_attack_deg=tel.angle_of_attack_deg,
                       sweep_deg=tel.sweep_deg, residual=float(np.max(np.abs(f[:6]))),
                       family=family)
