@@ -27,7 +27,7 @@ rosbag2_bagfile_information:
           sec: 9223372036
           nsec: 854775807
         avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_e8e5e8e68121c49f992743c7e854e12560ec46318b9d4618b52d8ca09b511c92
+      type_description_hash: RIHS01_6d450351a226f92a72c922a9330ac7917bd91bf19afbe801e9a71c74191f61c3
     message_count: 301
   - topic_metadata:
       name: /joint_command
