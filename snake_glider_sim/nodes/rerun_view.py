@@ -1,7 +1,8 @@
 """Live Rerun view of the glide: ``ros2 run snake_glider_sim rerun_view [where]``.
 
 Subscribes to ``state`` (snake_glider_msgs/ChainState; relative, so a namespace moves it) and
-logs every state to Rerun as ``replay`` does, with the same blueprint (a 3D view following the
+``heading_status`` (snake_glider_msgs/HeadingStatus, when the heading controller runs: its goal
+and error) and logs every state to Rerun as ``replay`` does, with the same blueprint (a 3D view following the
 chain, a world view, the plots), on the sim-time timeline ``sim_time``. Where to:
 
     rerun_view                      # spawn the native viewer (needs a display; if one already
@@ -134,6 +135,13 @@ class RerunViewNode(Node):
         # (the subscription first: once a server runs, nothing slow or failing comes after)
         self.create_subscription(ChainState, common.STATE_TOPIC,
                                  common.guarded(self, self._on_state), STATE_QOS)
+        from snake_glider_msgs.msg import HeadingStatus
+
+        from .replay import HEADING_STATUS_TOPIC
+
+        # the heading controller's goal and error, when one runs (replay.log_heading_status)
+        self.create_subscription(HeadingStatus, HEADING_STATUS_TOPIC,
+                                 common.guarded(self, self._on_heading_status), STATE_QOS)
         if args.serve:
             _check_free("--grpc-port", args.grpc_port)
             _check_free("--web-port", args.web_port)
@@ -227,6 +235,16 @@ class RerunViewNode(Node):
         self.last = (t, msg.n_links)
         replay.log_state(self.rec, msg, self.trail, forces=not self.args.no_forces)
         self.logged += 1
+
+    def _on_heading_status(self, msg):
+        import math
+
+        from . import replay
+
+        if self.rec is None or not all(math.isfinite(v) for v in (
+                msg.goal_heading, msg.heading_error)):
+            return  # (before the first state, or a status no viewer can draw)
+        replay.log_heading_status(self.rec, msg)
 
     def close(self):
         self._end_recording()
