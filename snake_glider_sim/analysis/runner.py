@@ -77,6 +77,10 @@ def evaluate(task, single_thread=True):
         return kinematic_undulation_outcomes(int(task["n"]), task["frequencies_hz"],
                                              task["t_final"], forward=task["forward"],
                                              link1_in_wave=task["link1_in_wave"])
+    if kind == "gust":
+        from .gust import evaluate_gust
+
+        return evaluate_gust(task)
     from .steering import EVALUATORS
 
     if kind in EVALUATORS:
