@@ -63,6 +63,10 @@ QUICK = {
                 "phi_deg": (0.0, 60.0, 30.0), "psi_deg": (0.0, 60.0, 30.0),
                 "basin_t_final": 10.0},
 }
+# Beyond the paper (issue 13): the gust rejection study (analysis/gust.py owns its options).
+from .gust import GUST_DEFAULTS, GUST_QUICK, add_arguments as _gust_arguments  # noqa: E402
+
+DEFAULTS["gust"], QUICK["gust"] = dict(GUST_DEFAULTS), dict(GUST_QUICK)
 
 
 def build_parser():
@@ -104,6 +108,8 @@ def build_parser():
                                 "of --t-final)")
             p.add_argument("--phases-deg", type=float, nargs="+",
                            help=f"phase offsets of the sine checked (default {d['phases_deg']})")
+        if study == "gust":
+            _gust_arguments(p)
         if study == "heading":
             p.add_argument("--goals-deg", type=float, nargs="+",
                            help=f"goal changes from the fixed point, deg (default "

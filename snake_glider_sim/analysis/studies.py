@@ -394,3 +394,12 @@ STUDIES = {
     "amplitude": run_amplitude, "frequency": run_frequency, "passive": run_passive,
     "yaw-rate": _run_yaw_rate, "heading": _run_heading,
 }
+
+
+def _run_gust(opts, runner):
+    from .gust import run_gust
+
+    return run_gust(opts, runner)
+
+
+STUDIES["gust"] = _run_gust
