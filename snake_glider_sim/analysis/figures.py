@@ -261,9 +261,7 @@ def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
                              fontsize=8)
         axes[r, 0].set_xlabel("t (s)")
         axes[r, 0].set_ylabel("deg")
-        if r == 0:
-            axes[r, 0].legend(fontsize=6, ncol=2, loc="upper left",
-                              bbox_to_anchor=(0.0, -0.18), frameon=False)
+
         axes[r, 1].set_title(f"n = {n}: max(|phi|, |psi|) (deg)", fontsize=9)
         axes[r, 1].set_xlabel("t (s)")
         axes[r, 1].set_ylabel("deg")
@@ -284,6 +282,9 @@ def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
                          fontsize=8)
             ax.set_xlabel("phi_i (deg)")
             ax.set_ylabel("psi_i (deg)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(laws), fontsize=7, frameon=False,
+               bbox_to_anchor=(0.5, -0.02 - 0.012 * len(goals)))
     fig.suptitle("Heading control by switched torque undulation (paper, section 4) and by a "
                  "yaw term in the LQR")
     _save(fig, path)
