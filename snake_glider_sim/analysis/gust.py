@@ -54,7 +54,7 @@ import numpy as np
 
 from ..model import (ChainModel, ModelInputError, TravellingWaveGait, initial_state,
                      lqr_controller, torque_undulation_controller)
-from ..model.heading import LAWS, HeadingController, com_velocity, heading
+from ..model.heading import HeadingController, com_velocity, heading
 from ..model.lqr import default_weights
 from ..model.simulate import (DIVERGENCE_ANGLE_DEG, FEEDBACKS, passive_initial_state,
                               rk4_period, simulate_batch)
@@ -77,7 +77,7 @@ CONTROL_DT_S, N_SUB = 0.01, 10
 
 #: Paper-size defaults and the quick preset (merged into cli.DEFAULTS / cli.QUICK).
 GUST_DEFAULTS = {
-    "controllers": ["lqr", "torque_undulation", "heading_hold", "kinematic"],
+    "controllers": ["lqr", "torque_undulation", "heading_hold", "heading_hold_yaw", "kinematic"],
     "directions": ["lateral_left", "lateral_right", "up", "down"],
     "lengths_m": [5.0, 10.0, 20.0, 40.0],
     "peaks_m_s": [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, 100.0],
@@ -87,6 +87,7 @@ GUST_DEFAULTS = {
     "t_final": 15.0,
 }
 GUST_QUICK = {
+    "controllers": ["lqr", "torque_undulation", "heading_hold", "kinematic"],
     "directions": ["lateral_left", "up"], "lengths_m": [10.0],
     "peaks_m_s": [0.5, 1.0, 2.0, 4.0, 8.0, 16.0], "refine_points": 3, "tolerance_m_s": 0.5,
     "t_final": 6.0,
@@ -442,6 +443,8 @@ def figure(path, rows, controllers, directions, grid_max, encounter):
     from .figures import _plt, _save
 
     plt = _plt()
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
     fig, axes = plt.subplots(1, len(directions), figsize=(4.3 * len(directions), 4.0),
                              squeeze=False, sharey=True)
     for ax, d in zip(axes[0], directions):
@@ -458,6 +461,11 @@ def figure(path, rows, controllers, directions, grid_max, encounter):
                 ax.plot(L[cens], lo[cens], "^", mfc="white", color=line.get_color(), ms=9)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        lengths = sorted({r[3] for r in rows})
+        ax.set_xticks(lengths)
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_major_formatter(ScalarFormatter())
         ax.set_xlabel(f"gust length (m); duration = length / {encounter:g} m/s")
         ax.set_title(d.replace("_", " "))
         ax.grid(alpha=0.3, which="both")
