@@ -1,8 +1,9 @@
 """The heading definition, the yaw-rate measurement and the heading law (model/heading.py).
 
-Bounds on turn times are the study's measured values (STUDIES.md, docs/studies/heading_summary.txt)
-with a margin: n = 4 undulation 90 deg in 6.9 s, n = 3 in 21.0 s; yaw feedback n = 3 90 deg in
-5.0 s, n = 4 180 deg in 7.9 s.
+Bounds on turn times are the study's measured values (STUDIES.md,
+docs/studies/heading_summary.txt) with a margin: undulation 90 deg in 5.34 s (n = 4) and
+19.32 s (n = 3); yaw feedback 90 deg in 5.05 s (n = 3), 180 deg in 7.92 s and -90 deg in
+4.32 s (n = 4).
 """
 import math
 

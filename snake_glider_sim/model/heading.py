@@ -30,10 +30,11 @@ mirror_state(model, x), mirror_fixed_point(model, fixed_point)
 measure_yaw_rates(model, controller, amplitudes, frequencies_hz, ...)
     The mean yaw rate of torque undulation from the fixed point (compiled batch).
 calibrate_turns(model, controller, ...)
-    For each turn direction (+1 left/counter-clockwise, -1 right), the undulation input that
-    turns fastest that way (or None if none does), and its yaw rate.
+    For each turn direction (+1 left/counter-clockwise, -1 right), the undulation inputs that
+    turn that way (the fastest, and a fine one at half its amplitude), with their yaw rates.
 HeadingController(model, fixed_point=None, goal_heading_rad=0.0, law=...)
-    ``(t, x) -> tau`` (N m), ``status()``, ``set_goal()``, ``reset()``.
+    ``(t, x) -> tau`` (N m), ``status()``, ``set_goal()``, ``reset()``: the paper's switched
+    torque undulation (law "undulation") or the LQR with a yaw term (law "yaw_feedback").
 simulate_zoh(model, x0, t_final, controller, ...)
     Zero-order hold at the control rate with the compiled RK4 period (what the sim node does).
 """
