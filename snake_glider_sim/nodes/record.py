@@ -389,6 +389,9 @@ class RecordNode(Node):
             self._subs.append((None, self.create_subscription(
                 _import_type(DEFAULT_TOPICS[common.CLOCK_TOPIC]), common.CLOCK_TOPIC,
                 lambda m: None, QOS, raw=True, callback_group=polled)))
+        # Every parameter is read once, here (like rosbag2's recorder): a change at run time
+        # would silently do nothing, or (use_sim_time) take the clock from under the poll.
+        self.add_on_set_parameters_callback(self._refuse_parameter_changes)
         # (a wall-clock timer: with use_sim_time the node's clock is set by the poll itself)
         from rclpy.clock import Clock, ClockType
 
@@ -406,6 +409,14 @@ class RecordNode(Node):
             topic=ch.topic, message_encoding="cdr", schema_id=ch.schema_id,
             metadata={"offered_qos_profiles": _yaml(ch.qos) if ch.qos else "",
                       "topic_type_hash": type_hash(ch.ros_type)})
+
+    def _refuse_parameter_changes(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        names = ", ".join(p.name for p in params)
+        return SetParametersResult(
+            successful=False, reason=f"record reads its parameters at start-up only ({names}): "
+                                     "restart it with the new values")
 
     def poll(self):
         """Take every queued message and write those received up to now, in reception order
