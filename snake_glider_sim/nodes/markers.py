@@ -28,6 +28,8 @@ from . import common, viz
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
+from geometry_msgs.msg import Point  # noqa: E402
+
 STATE_TOPIC = common.STATE_TOPIC
 MARKERS_TOPIC = "markers"
 #: Offset of the dorsal face above the box, m (so that it is drawn over the box's top).
@@ -56,8 +58,6 @@ def _rgba(rgb, a=1.0):
 
 
 def _point(p):
-    from geometry_msgs.msg import Point
-
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
@@ -105,7 +105,9 @@ def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCAL
     spine.points = [_point(p) for p in g["points"]]
     if len(trail) >= 2:
         t = marker("trail", 0, Marker.LINE_STRIP, viz.TRAIL_RGB, (0.01, 0.0, 0.0))
-        t.points = [_point(p) for p in trail]
+        # (the node keeps its trail as Points: 300 of them rebuilt per array were half the
+        # cost of an array)
+        t.points = [p if isinstance(p, Point) else _point(p) for p in trail]
     if forces:
         origins, vectors = viz.force_arrows(g["points"], g["forces"], force_scale_m_per_n)
         for k, (o, v) in enumerate(zip(origins, vectors)):
@@ -208,7 +210,7 @@ class MarkersNode(Node):
         restart, self.pending_delete = self.pending_delete, False
         if self.trail_length:
             p = msg.link_points[0]
-            self.trail.append((p.x, p.y, p.z))
+            self.trail.append(Point(x=p.x, y=p.y, z=p.z))
             del self.trail[:-self.trail_length]
         self.pub.publish(build_markers(msg, self.trail, self.forces, self.force_scale,
                                        delete_first=restart))
