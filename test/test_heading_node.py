@@ -383,11 +383,32 @@ def test_glide_with_a_turn_and_a_gust_is_recorded_and_replayed(tmp_path):
 
     rows = {}
     for chunk in rc.RrdReader(s["rrd"]).store().stream():
-        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+        if "sim_time" in chunk.timeline_names:  # (not the static series styles)
+            rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
     for entity in ("/world/glider/wind", "/world/wind", "/plots/wind/y", "/plots/heading/heading"):
         assert rows.get(entity, 0) == len(states), entity
     for entity in ("/world/glider/heading_goal", "/plots/heading/goal", "/plots/heading/error"):
         assert rows.get(entity, 0) == len(statuses), entity
+    # what is drawn: the wind arrow is the state's wind to scale, the goal arrow points along
+    # the goal heading, the error plotted is the status's
+    from snake_glider_sim.nodes import replay
+
+    cols = {}
+    for chunk in rc.RrdReader(s["rrd"]).store().stream():
+        path = str(chunk.entity_path)
+        if path in ("/world/glider/wind", "/world/glider/heading_goal",
+                    "/plots/heading/error") and "sim_time" in chunk.timeline_names:
+            batch = chunk.to_record_batch()
+            name = next(n for n in batch.schema.names if n.endswith(("vectors", "scalars")))
+            cols.setdefault(path, []).extend(batch.column(name).to_pylist())
+    wind_arrows = np.array([v[0] for v in cols["/world/glider/wind"]])
+    assert np.abs(wind_arrows).max() > 0
+    assert np.linalg.norm(wind_arrows, axis=1).max() == pytest.approx(
+        replay.WIND_SCALE_S * np.linalg.norm(w, axis=1).max(), rel=1e-6)
+    goal = np.array(cols["/world/glider/heading_goal"][0][0])
+    assert math.atan2(goal[1], goal[0]) == pytest.approx(statuses[0].goal_heading, abs=1e-6)
+    errors = sorted(v[0] for v in cols["/plots/heading/error"])
+    assert errors == pytest.approx(sorted(math.degrees(st.heading_error) for st in statuses))
 
 
 def test_glide_refuses_bad_turn_and_gust_arguments(tmp_path):

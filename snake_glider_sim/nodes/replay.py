@@ -48,15 +48,30 @@ FOLLOW_EYE_M = (-0.42, -0.48, 0.38)
 TRAIL_POINTS = 2000
 #: Metres of velocity arrow per m/s in the follow view.
 VELOCITY_SCALE_S = 0.02
-#: Metres of wind arrow per m/s in the follow view (a 3 m/s gust: 0.15 m, about half the
+#: Metres of wind arrow per m/s in the follow view (a 3 m/s gust: 0.3 m, about the
 #: length of the 3-chain), and in the world view.
-WIND_SCALE_S = 0.05
+WIND_SCALE_S = 0.1
 WORLD_WIND_SCALE_S = 1.0
 #: Length of the heading goal arrow in the follow view, m.
 GOAL_ARROW_M = 0.3
 #: Topic of the heading controller's status (any namespace) and its type.
 HEADING_STATUS_TOPIC = "heading_status"
 HEADING_STATUS = "snake_glider_msgs/msg/HeadingStatus"
+
+
+class Unwrap:
+    """Angles (deg) made continuous from one call to the next (no 360 deg jumps in a plot)."""
+
+    def __init__(self, start=None):
+        self.last = self.first = start
+
+    def __call__(self, deg):
+        if self.last is not None:
+            deg = self.last + (deg - self.last + 180.0) % 360.0 - 180.0
+        if self.first is None:
+            self.first = deg
+        self.last = deg
+        return deg
 
 
 class Trail(list):
@@ -70,6 +85,8 @@ class Trail(list):
         self.logged = None  # (level, lo, hi) of the ground last logged
         #: A ground logged once for the whole recording (a replay): never re-logged here.
         self.fixed_level_m = fixed_level_m
+        #: The heading plotted, continuous over the recording (deg).
+        self.heading = Unwrap()
 
     @property
     def level_m(self):
@@ -138,6 +155,13 @@ def send_blueprint(rec, bp=None):
     import rerun as rr
 
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    from . import viz
+
+    for path, rgb in (("plots/heading/heading", viz.TRAIL_RGB), ("plots/heading/goal",
+                                                                  viz.GOAL_RGB),
+                      ("plots/heading/error", viz.HEAD_RGB)):
+        rec.log(path, rr.SeriesLines(colors=[rgb], names=[path.rsplit("/", 1)[1]]),
+                static=True)
     rec.send_blueprint(bp if bp is not None else blueprint())
 
 
@@ -204,10 +228,11 @@ def log_state(rec, msg, trail, forces=True):
         radii=0.002, colors=viz.TRAIL_RGB))
     wind = viz.wind_vector(msg)
     if wind is not None:
-        # the air's velocity at the centre of mass (the field is uniform), drawn even when
-        # zero so that a gust's start and end show as the arrow growing and vanishing
+        # the air's velocity (the field is uniform) drawn at the head (the goal arrow starts
+        # at the centre of mass), even when zero: a gust's start and end show as the arrow
+        # growing and vanishing
         rec.log(f"{FOLLOW_FRAME}/wind", rr.Arrows3D(
-            origins=[[0.0, 0.0, 0.0]], vectors=[WIND_SCALE_S * wind], radii=0.004,
+            origins=[pts[0] - com], vectors=[WIND_SCALE_S * wind], radii=0.005,
             colors=viz.WIND_RGB))
         if isinstance(trail, Trail):
             rec.log("world/wind", rr.Arrows3D(origins=[com], vectors=[WORLD_WIND_SCALE_S * wind],
@@ -215,7 +240,9 @@ def log_state(rec, msg, trail, forces=True):
         for name, value in zip(("x", "y", "z"), wind):
             rec.log(f"plots/wind/{name}", rr.Scalars(float(value)))
     vel = g["com_velocity"]
-    rec.log("plots/heading/heading", rr.Scalars(math.degrees(math.atan2(vel[1], vel[0]))))
+    h = math.degrees(math.atan2(vel[1], vel[0]))
+    rec.log("plots/heading/heading", rr.Scalars(
+        trail.heading(h) if isinstance(trail, Trail) else h))
     for name, value in zip(("roll", "pitch", "yaw"), msg.roll_pitch_yaw):
         rec.log(f"plots/angles/{name}", rr.Scalars(math.degrees(value)))
     v = msg.com_velocity
@@ -228,10 +255,12 @@ def log_state(rec, msg, trail, forces=True):
         rec.log(f"plots/angle_of_attack/link_{k + 1}", rr.Scalars(math.degrees(aoa)))
 
 
-def log_heading_status(rec, msg):
+def log_heading_status(rec, msg, unwrap=None):
     """One snake_glider_msgs/HeadingStatus at its time: the goal as a horizontal arrow from
     the centre of mass (``world/glider/heading_goal``, in the follow frame) and the goal and
-    the error on ``plots/heading`` (deg)."""
+    the error on ``plots/heading`` (deg). The goal is plotted as heading + error with the
+    heading made continuous by ``unwrap`` (an Unwrap kept over the recording), so that it
+    lies next to the plotted heading instead of 360 deg away."""
     import rerun as rr
 
     from . import viz
@@ -241,10 +270,12 @@ def log_heading_status(rec, msg):
     rec.log(f"{FOLLOW_FRAME}/heading_goal", rr.Arrows3D(
         origins=[[0.0, 0.0, 0.0]], vectors=[[GOAL_ARROW_M * math.cos(goal),
                                              GOAL_ARROW_M * math.sin(goal), 0.0]],
-        radii=0.003, colors=viz.GOAL_RGB, labels=["goal"]))
-    rec.log("plots/heading/goal", rr.Scalars(math.degrees(goal)))
-    rec.log("plots/heading/error", rr.Scalars(math.degrees(float(msg.heading_error))))
-    rec.log("plots/heading/turning", rr.Scalars(10.0 if msg.turning else 0.0))
+        radii=0.005, colors=viz.GOAL_RGB))
+    h = math.degrees(float(msg.heading))
+    h = unwrap(h) if unwrap is not None else h
+    err = math.degrees(float(msg.heading_error))
+    rec.log("plots/heading/goal", rr.Scalars(h + err))
+    rec.log("plots/heading/error", rr.Scalars(err))
 
 
 def heading_statuses(path, warnings=None):
@@ -310,10 +341,26 @@ def log_states(rec, states, bp=None, statuses=()):
         level = viz.ground_level(z_min)
         log_ground(rec, lo, hi, level, static=True)
         trail = Trail(fixed_level_m=level)
+    # The statuses interleaved with the states in time order (a viewer streaming the file
+    # shows both as they come), the goal plotted on the heading's turn (one Unwrap for both).
+    statuses = sorted(statuses, key=_stamp_s)
+    unwrap = trail.heading if isinstance(trail, Trail) else Unwrap()
+    k = 0
     for msg in again():
+        t = _stamp_s(msg)
+        while k < len(statuses) and _stamp_s(statuses[k]) < t - 1e-9:
+            log_heading_status(rec, statuses[k], unwrap)
+            k += 1
         log_state(rec, msg, trail)
-    for msg in statuses:
-        log_heading_status(rec, msg)
+        while k < len(statuses) and _stamp_s(statuses[k]) <= t + 1e-9:
+            log_heading_status(rec, statuses[k], unwrap)
+            k += 1
+    for msg in statuses[k:]:
+        log_heading_status(rec, msg, unwrap)
+
+
+def _stamp_s(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def mcap_to_rrd(mcap_path, rrd_path, topic=None):

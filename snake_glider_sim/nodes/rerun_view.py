@@ -244,7 +244,7 @@ class RerunViewNode(Node):
         if self.rec is None or not all(math.isfinite(v) for v in (
                 msg.goal_heading, msg.heading_error)):
             return  # (before the first state, or a status no viewer can draw)
-        replay.log_heading_status(self.rec, msg)
+        replay.log_heading_status(self.rec, msg, self.trail.heading)
 
     def close(self):
         self._end_recording()
