@@ -357,12 +357,13 @@ def test_glide_with_a_turn_and_a_gust_is_recorded_and_replayed(tmp_path):
                   gusts="1,10,lateral,3", goal_deg=30.0)
     assert s["status"] == "running" and s["final_time_s"] == pytest.approx(6.0)
     assert all(code == 0 for code in s["exit_codes"].values()), s["exit_codes"]
-    statuses, states = [], []
+    statuses, states, arrays = [], [], []
     with open(bag_mcap(folder), "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for _, channel, _, msg in reader.iter_decoded_messages(
-                topics=["/state", "/heading_status"]):
-            (states if channel.topic == "/state" else statuses).append(msg)
+                topics=["/state", "/heading_status", "/markers"]):
+            {"/state": states, "/heading_status": statuses,
+             "/markers": arrays}[channel.topic].append(msg)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
     assert meta["snake_glider_run"]["gusts"] == "1,10,lateral,3"
     assert meta["snake_glider_run"]["goal_heading_deg"] == "30.0"
@@ -378,6 +379,25 @@ def test_glide_with_a_turn_and_a_gust_is_recorded_and_replayed(tmp_path):
     left = np.array([-v0.y, v0.x]) / math.hypot(v0.x, v0.y)
     peak = w[np.argmax(np.linalg.norm(w, axis=1)), :2]
     assert peak @ left == pytest.approx(1.0, abs=1e-3)
+
+    # the markers (RViz, Foxglove): a wind arrow from the head during the gust, a DELETE of
+    # it outside
+    by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in states}
+    seen = 0
+    for a in arrays:
+        wind = [m for m in a.markers if m.ns == "wind"]
+        st = by_stamp[(a.markers[0].header.stamp.sec, a.markers[0].header.stamp.nanosec)]
+        wv = np.array([st.wind_velocity.x, st.wind_velocity.y, st.wind_velocity.z])
+        assert len(wind) == 1
+        if np.any(wv):
+            seen += 1
+            p0, p1 = ([q.x, q.y, q.z] for q in wind[0].points)
+            assert wind[0].action == 0 and np.allclose(np.subtract(p1, p0), 0.1 * wv)
+            assert np.allclose(p0, [st.link_points[0].x, st.link_points[0].y,
+                                    st.link_points[0].z])
+        else:
+            assert wind[0].action == 2  # DELETE
+    assert seen >= 25  # 30 Hz over the 1.1 s gust
 
     import rerun.chunk as rc
 
@@ -427,3 +447,18 @@ def test_glide_refuses_bad_turn_and_gust_arguments(tmp_path):
         lines = [line for line in r.stderr.splitlines() if line.strip()]
         assert r.returncode == 2 and len(lines) == 1 and text in lines[0], (args, r.stderr)
         assert not (tmp_path / "never").exists()
+
+
+def test_lockstep_run_with_a_gust_and_the_heading_controller_is_the_same_bag_twice(tmp_path):
+    """The same lockstep run (sim with a gust from the gusts parameter + heading controller
+    + recorder) twice: every state the same, bit for bit, the wind field included."""
+    from test_lockstep_determinism import _run, _states
+
+    params = {"gusts": "1,10,lateral,0.5", "initial_condition": "fixed_point"}
+    (a, na), (b, nb) = (_run(tmp_path, f"run{k}", "heading", params, 2.0) for k in (1, 2))
+    sa, sb = _states(a), _states(b)
+    assert na == len(sa) and nb == len(sb)
+    first_a, first_b = [s[2] for s in sa].index(1), [s[2] for s in sb].index(1)
+    assert sa[first_a:] == sb[first_b:] and len(sa) - first_a == 200
+    winds = [s[-1] for s in sa[first_a:]]
+    assert max(abs(w[0]) + abs(w[1]) for w in winds) > 0.5  # the gust blew in the bag

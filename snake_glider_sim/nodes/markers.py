@@ -12,8 +12,10 @@ Markers (namespace, id): ``links`` k (CUBE per link: the real chord and depth, v
 ``dorsal`` 0 (TRIANGLE_LIST: the dorsal face of every link, orange, 0.5 mm above the box),
 ``head`` 0 (SPHERE, red), ``spine`` 0 (LINE_STRIP of the n + 1 link points), ``trail`` 0
 (LINE_STRIP of the head's last ``trail_length`` displayed positions), ``aero_force`` k (ARROW
-per link from its centre, ``force_scale_m_per_n``). When time goes back (a reset) or n_links
-changes, one DELETEALL marker comes first and the trail restarts.
+per link from its centre, ``force_scale_m_per_n``), ``wind`` 0 (ARROW from the head: the
+state's wind_velocity, WIND_SCALE_S m per m/s, magenta; in still air a DELETE of it, so that a
+gust's arrow goes when the gust ends). When time goes back (a reset) or n_links changes, one
+DELETEALL marker comes first and the trail restarts.
 
 Parameters: ``rate_hz`` (30, sim-time display rate, 0.1..1000), ``trail_length`` (300 head
 positions, 0: no trail), ``forces`` (true), ``force_scale_m_per_n`` (1.0).
@@ -32,6 +34,8 @@ from geometry_msgs.msg import Point  # noqa: E402
 
 STATE_TOPIC = common.STATE_TOPIC
 MARKERS_TOPIC = "markers"
+#: Metres of wind arrow per m/s (as the Rerun follow view: replay.WIND_SCALE_S).
+WIND_SCALE_S = 0.1
 #: Offset of the dorsal face above the box, m (so that it is drawn over the box's top).
 DORSAL_LIFT_M = 0.0005
 #: The state subscription: reliable, so that a lockstep burst loses no displayed state, and
@@ -113,6 +117,13 @@ def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCAL
         for k, (o, v) in enumerate(zip(origins, vectors)):
             a = marker("aero_force", k, Marker.ARROW, viz.FORCE_RGB, (0.004, 0.008, 0.012))
             a.points = [_point(o), _point(o + v)]
+    wind = viz.wind_vector(msg)
+    if wind is not None:
+        w = marker("wind", 0, Marker.ARROW, viz.WIND_RGB, (0.006, 0.012, 0.02))
+        if any(wind):
+            w.points = [_point(g["head"]), _point(g["head"] + WIND_SCALE_S * wind)]
+        else:
+            w.action = Marker.DELETE  # (still air: no arrow, and a gust's arrow removed)
     return out
 
 
