@@ -736,7 +736,7 @@ class SimNode(Node):
                                    np.ascontiguousarray(effort, dtype=np.float64), self._out,
                                    t, self._wind_out)
             # the wind at the stamp (inertial, m/s): steady part plus the gusts blowing now
-            self._out[self._wind_slot] = m.wind.velocity(t)
+            self._out[self._wind_slot] = 0.0 if wind is None else m.wind.velocity(t)
         except (ValueError, FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError):
             return None
         return self._out if ok and np.all(np.isfinite(self._out[self._wind_slot])) else None
