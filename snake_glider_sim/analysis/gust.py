@@ -97,7 +97,8 @@ GUST_QUICK = {
 LIMIT_COLUMNS = ("controller", "n", "direction", "length_m", "duration_s",
                  "survivable_peak_m_s", "first_failure_peak_m_s", "censored", "non_monotone",
                  "largest_surviving_peak_m_s", "baseline_peak_angle_deg",
-                 "peak_angle_at_limit_deg", "failure_time_s", "trajectories")
+                 "peak_angle_at_limit_deg", "failure_time_s", "trajectories",
+                 "wind_acceleration_at_limit_m_s2", "impulse_at_limit_m")
 #: Columns of gust_runs.csv (one row per trajectory).
 RUN_COLUMNS = ("controller", "n", "direction", "length_m", "peak_m_s", "round", "diverged",
                "divergence_time_s", "peak_phi_deg", "peak_psi_deg")
@@ -335,7 +336,8 @@ class _Case:
                 int(self.hi is None and np.isfinite(self.lo)), int(non_monotone),
                 max(survived) if survived else np.nan, max(base[2], base[3]),
                 np.nan if at_lo is None else max(at_lo[1][2], at_lo[1][3]),
-                np.nan if at_hi is None else at_hi[1][1], len(self.flown)]
+                np.nan if at_hi is None else at_hi[1][1], len(self.flown),
+                math.pi * self.lo / self.duration, 0.5 * self.lo * self.duration]
 
 
 def run_gust(opts, runner):
@@ -430,6 +432,18 @@ def summary(rows, controllers, directions, lengths, opts, n_runs, n_rounds):
                 trend.append(f"{d} {v[0]:.3g} -> {v[-1]:.3g}")
             lines.append(f"{c}: limit from {lengths[0]:g} m to {lengths[-1]:g} m: "
                          + ", ".join(trend))
+    # A steady wind changes nothing relative to the air (the wind invariant): in the frame of
+    # the air a gust acts as a uniform extra body force -dw/dt (apparent gravity g - dw/dt),
+    # largest pi * peak / T; a gust short against the closed loop acts by its impulse,
+    # the integral of w, peak * T / 2.
+    for c in controllers:
+        acc = [np.mean([by[(c, d, L)][14] for d in directions]) for L in lengths]
+        imp = [np.mean([by[(c, d, L)][15] for d in directions]) for L in lengths]
+        lines.append(f"{c}: at the limit, mean over the directions by length: largest wind "
+                     "acceleration pi peak / T " + ", ".join(
+                         f"{L:g} m {a:.3g}" for L, a in zip(lengths, acc)) + " m/s^2; "
+                     "impulse peak T / 2 " + ", ".join(
+                         f"{L:g} m {i:.3g}" for L, i in zip(lengths, imp)) + " m")
     base = {c: max(by[(c, d, L)][10] for d in directions for L in lengths)
             for c in controllers}
     lines.append("largest |phi|/|psi| without a gust (deg): " + ", ".join(
@@ -439,7 +453,8 @@ def summary(rows, controllers, directions, lengths, opts, n_runs, n_rounds):
 
 def figure(path, rows, controllers, directions, grid_max, encounter):
     """Survivable peak against gust length, one panel per direction, one line per
-    controller (open marker: censored, the limit is above the grid)."""
+    controller (open triangle: censored, the limit is above the grid; black star: survival
+    not monotone in the peak)."""
     from .figures import _plt, _save
 
     plt = _plt()
@@ -447,6 +462,8 @@ def figure(path, rows, controllers, directions, grid_max, encounter):
 
     fig, axes = plt.subplots(1, len(directions), figsize=(4.3 * len(directions), 4.0),
                              squeeze=False, sharey=True)
+    limits = [r[5] for r in rows if np.isfinite(r[5]) and r[5] > 0]
+    ymin, ymax = (min(limits), max(limits)) if limits else (1.0, grid_max)
     for ax, d in zip(axes[0], directions):
         for k, c in enumerate(controllers):
             sel = sorted((r for r in rows if r[0] == c and r[2] == d), key=lambda r: r[3])
@@ -459,18 +476,25 @@ def figure(path, rows, controllers, directions, grid_max, encounter):
             ax.vlines(L[ok], lo[ok], hi[ok], color=line.get_color(), lw=3, alpha=0.5)
             if cens.any():
                 ax.plot(L[cens], lo[cens], "^", mfc="white", color=line.get_color(), ms=9)
+            nonmono = np.array([bool(r[8]) for r in sel])
+            if nonmono.any():
+                ax.plot(L[nonmono], lo[nonmono], "*", color="k", ms=5, zorder=5)
         ax.set_xscale("log")
         ax.set_yscale("log")
         lengths = sorted({r[3] for r in rows})
         ax.set_xticks(lengths)
         ax.xaxis.set_major_formatter(ScalarFormatter())
         ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_yticks([t for t in (0.5, 1, 2, 5, 10, 20, 50, 100)
+                       if ymin / 1.5 <= t <= ymax * 1.5])
         ax.yaxis.set_major_formatter(ScalarFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(f"gust length (m); duration = length / {encounter:g} m/s")
         ax.set_title(d.replace("_", " "))
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("largest survived peak (m/s)")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Gust rejection: largest 1-cosine gust survived (80 deg criterion); open "
-                 f"triangle: all peaks up to {grid_max:g} m/s survived")
+    fig.suptitle(f"Gust rejection: largest 1-cosine gust survived (80 deg criterion; bar: up "
+                 f"to the first failure; black star: a stronger grid gust survived; open "
+                 f"triangle: all peaks up to {grid_max:g} m/s survived)", fontsize=10)
     _save(fig, path)
