@@ -3,12 +3,14 @@
 <package format="3">
   <name>snake_glider_control</name>
   <version>0.1.0</version>
-  <description>Controller nodes (LQR, torque undulation, kinematic gait) for the snake_glider simulator</description>
+  <description>Controller nodes (LQR, torque undulation, kinematic gait, heading) for the snake_glider simulator</description>
   <maintainer email="snake-glider@example.org">snake_glider developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>snake_glider_msgs</exec_depend>
+  <!-- the heading controller's goal topic: std_msgs/Float64 -->
+  <exec_depend>std_msgs</exec_depend>
   <!-- the model library (controller design) and the nodes' common helpers -->
   <exec_depend>snake_glider_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -33,8 +33,8 @@ setup(
     zip_safe=True,
     maintainer="snake_glider developers",
     maintainer_email="snake-glider@example.org",
-    description="Controller nodes (LQR, torque undulation, kinematic gait) for the snake_glider "
-                "simulator",
+    description="Controller nodes (LQR, torque undulation, kinematic gait, heading) for the "
+                "snake_glider simulator",
     license="MIT",
     # console scripts land in lib/snake_glider_control (setup.cfg), where `ros2 run` looks
     entry_points={"console_scripts": [
