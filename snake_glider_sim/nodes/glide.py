@@ -273,12 +273,12 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
         raise ValueError(f"--duration must be in (0, 1e6] s of sim time, got {duration!r}")
     controller_params = dict(controller_params or {})
     if controller == "heading":
-        if goal_deg is not None:
-            if not isinstance(goal_deg, (int, float)) or not math.isfinite(goal_deg) or \
-                    abs(goal_deg) > 1e6:
-                raise ValueError(f"--goal-deg must be a finite number of degrees (at most 1e6 "
-                                 f"in magnitude), got {goal_deg!r}")
-            controller_params.update(goal_heading_deg=float(goal_deg), goal_frame="initial")
+        goal = 0.0 if goal_deg is None else goal_deg
+        if not isinstance(goal, (int, float)) or not math.isfinite(goal) or abs(goal) > 1e6:
+            raise ValueError(f"--goal-deg must be a finite number of degrees (at most 1e6 "
+                             f"in magnitude), got {goal_deg!r}")
+        if goal_deg is not None or "goal_heading_deg" not in controller_params:
+            controller_params.update(goal_heading_deg=float(goal), goal_frame="initial")
         if heading_law is not None:
             if heading_law not in HEADING_LAWS:
                 raise ValueError(f"--heading-law must be one of {HEADING_LAWS}, got "
@@ -582,7 +582,9 @@ def _main(argv, signals):
     ap.add_argument("--goal-deg", type=float, default=None,
                     help="--controller heading: turn by this many degrees from the heading of "
                          "the initial state (+ left, counter-clockwise seen from above); "
-                         "default 0 (hold the initial heading)")
+                         "default 0 (hold the initial heading). From the default perturbed "
+                         "start the LQR's recovery alone turns the 3-chain by about 24 deg; "
+                         "--phi-deg 0 --psi-deg 0 starts at the fixed point's attitude")
     ap.add_argument("--heading-law", choices=HEADING_LAWS, default=None,
                     help="--controller heading: 'undulation' (torque undulation switched by "
                          "the heading error, the paper's proposal; default) or 'yaw_feedback' "
