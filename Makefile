@@ -14,7 +14,7 @@ export FASTDDS_DEFAULT_PROFILES_FILE := $(CURDIR)/snake_glider_sim/data/fastdds_
 export ROS_LOG_DIR := $(CURDIR)/build/ros_log
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
-.PHONY: setup glide test bench reproduce example-bag clean
+.PHONY: setup glide test bench reproduce studies example-bag clean
 
 setup: $(STAMP)
 
@@ -72,6 +72,12 @@ bench: $(BENCH_STAMP)
 STUDIES := fixed-point response basin amplitude frequency passive
 reproduce: setup
 	for s in $(STUDIES); do $(PY) -m snake_glider_sim.analysis $$s --output docs/reproduction || exit 1; done
+
+# The studies beyond the paper (issue 13) at full size into docs/studies (STUDIES.md;
+# resumable). Wall times on 2 cores are in STUDIES.md.
+STUDIES_13 := yaw-rate heading gust
+studies: setup
+	for s in $(STUDIES_13); do $(PY) -m snake_glider_sim.analysis $$s --output docs/studies || exit 1; done
 
 # Regenerate the small committed example recording (bags/example/).
 example-bag: setup
