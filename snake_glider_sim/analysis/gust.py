@@ -243,7 +243,9 @@ def zoh_run(plant, controller, x0, t_final, feedback="air", control_dt=CONTROL_D
     (``rk4_period`` from the period's start time, so the wind is the wind of that time).
     The controller sees the air-relative state (``feedback="air"``) or the inertial one.
     Returns (diverged, divergence_time_s or NaN, peak |phi| deg, peak |psi| deg), |phi|, |psi|
-    checked at the control rate."""
+    checked at the control rate. (What ``heading.simulate_zoh`` does, except that it calls
+    ``rk4_period`` without ``t0``: every period integrated as if it began at t = 0, so a gust
+    that starts later is never felt.)"""
     if hasattr(controller, "reset"):
         controller.reset()
     x = np.array(x0, dtype=float)
