@@ -240,3 +240,30 @@ def test_calibrate_turns_direct_call_is_consistent(models):
                             t_final=12.0, fine_scale=0.0)
     assert len(turns[1]) == 1 and turns[1][0].frequency_hz == 1.4
     assert len(turns[-1]) == 1 and turns[-1][0].frequency_hz == 0.8
+
+
+def test_zoh_loop_flies_the_wind_of_each_period(models):
+    """simulate_zoh integrates each period at its own time: a gust starting at 2 s changes the
+    motion from then on, and not before (a loop that integrates every period as if it started
+    at t = 0 never meets a gust that starts later). Checked against rk4_period stepped here."""
+    from snake_glider_sim.model import Gust, Wind
+    from snake_glider_sim.model.lqr import lqr_controller
+    from snake_glider_sim.model.simulate import rk4_period
+
+    still = models[3]
+    fp = still.fixed_point()
+    gusty = ChainModel(3, wind=Wind(gusts=[Gust(2.0, 1.0, 10.0, direction=(0, 1, 0))]))
+    lqr = lqr_controller(still, fp)
+    x0 = initial_state(still, fp, 0.0, 0.0, 0.0)
+    a = simulate_zoh(still, x0, 4.0, lqr)
+    b = simulate_zoh(gusty, x0, 4.0, lqr)
+    before = a.t <= 2.0
+    assert np.array_equal(a.x[before], b.x[before])
+    assert np.max(np.abs(a.x[-1, 3:5] - b.x[-1, 3:5])) > 1e-3
+    # the same periods stepped by hand, the controller fed the air-relative state
+    x = x0.copy()
+    for k in range(400):
+        t = k * 0.01
+        x, _ = rk4_period(gusty, x, 0.001, 10, tau=lqr(t, gusty.air_relative_state(t, x)),
+                          t0=t)
+    assert np.allclose(x, b.x[-1], rtol=0, atol=1e-12)

@@ -741,13 +741,18 @@ class HeadingRun:
 
 
 def simulate_zoh(model, x0, t_final, controller, control_dt=0.01, n_sub=10,
-                 divergence_deg=DIVERGENCE_ANGLE_DEG):
+                 divergence_deg=DIVERGENCE_ANGLE_DEG, feedback="air"):
     """Fly ``controller`` the way the sim node does: its torque held over each control period
     of ``control_dt`` s (zero-order hold), integrated by ``rk4_period`` (``n_sub`` classical
-    RK4 steps of ``control_dt / n_sub``, one compiled call per period). Stops when |phi| or
-    |psi| reaches ``divergence_deg`` (checked at the control rate) or the state stops being
-    finite.
+    RK4 steps of ``control_dt / n_sub``, one compiled call per period, the wind of
+    ``model.wind`` at the period's time). Stops when |phi| or |psi| reaches ``divergence_deg``
+    (checked at the control rate) or the state stops being finite. ``feedback``: "air" (the
+    controller is given the state relative to the air, as simulate does by default) or
+    "inertial"; the same in still air.
     """
+    if feedback not in ("air", "inertial"):
+        raise ModelInputError(f"feedback must be 'air' or 'inertial', got {feedback!r}")
+    air = feedback == "air" and not model.wind.is_still
     t_final = _check_positive(t_final, "t_final", "s")
     control_dt = _check_positive(control_dt, "control_dt", "s")
     if not (isinstance(n_sub, (int, np.integer)) and n_sub >= 1):
@@ -766,11 +771,12 @@ def simulate_zoh(model, x0, t_final, controller, control_dt=0.01, n_sub=10,
     dt = control_dt / n_sub
     while not diverged and k < steps:
         t = k * control_dt
-        tau = np.asarray(controller(t, x), dtype=float)
+        tau = np.asarray(controller(t, model.air_relative_state(t, x) if air else x),
+                         dtype=float)
         taus[k] = tau
         st = getattr(controller, "status", None)
         turning[k] = bool(st().turning) if callable(st) else False
-        x, done = rk4_period(model, x, dt, n_sub, tau=tau)
+        x, done = rk4_period(model, x, dt, n_sub, tau=tau, t0=t)
         k += 1
         xs[k] = x
         if done < n_sub or max(abs(x[3]), abs(x[4])) >= limit:
