@@ -4,7 +4,9 @@ heading``.
 Each subscribes to the simulator's ``state`` and answers every state with one
 ``joint_command`` stamped with that state's time (so a lockstep simulator can advance). The
 controller law comes from the model library; this file only moves numbers between messages
-and that law. Joints are addressed by name.
+and that law. Joints are addressed by name. In wind the laws are given the state relative to
+the air (the state message's ``wind_velocity`` subtracted from the body velocity), as the
+library's simulate does by default: the fixed point is an equilibrium relative to the air.
 """
 from __future__ import annotations
 
@@ -19,8 +21,21 @@ from rclpy.node import Node  # noqa: E402
 
 from snake_glider_msgs.msg import ChainState, JointCommand  # noqa: E402
 
+from snake_glider_sim.model.chain import body_from_inertial  # noqa: E402
 from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveGait,  # noqa: E402
                                     lqr_controller, torque_undulation_controller)
+
+
+def air_relative(x, wind_inertial):
+    """State ``x`` with its body velocity taken relative to the air, ``v - C w`` (``w``: the
+    state message's ``wind_velocity``, inertial, m/s): what the laws are designed on (the
+    fixed point is an equilibrium relative to the air; the library's simulate feeds its
+    controllers the same, ``feedback="air"``). ``x`` itself in still air."""
+    if not (wind_inertial[0] or wind_inertial[1] or wind_inertial[2]):
+        return x
+    x = np.array(x, dtype=float)
+    x[6:9] -= body_from_inertial(x[3], x[4], x[5]) @ wind_inertial
+    return x
 
 
 class ControllerNode(Node):
@@ -72,6 +87,10 @@ class ControllerNode(Node):
                           np.arange(lay["angular_velocity"].start, lay["angular_velocity"].stop),
                           np.arange(lay["shape_angle"].start, lay["shape_angle"].stop),
                           np.arange(lay["shape_rate"].start, lay["shape_rate"].stop)]
+            # (the wind at the head: appended, so that the state's velocity can be taken
+            # relative to the air)
+            index = np.r_[index, np.arange(lay["wind_velocity"].start,
+                                           lay["wind_velocity"].stop)]
             encoder = common.CommandEncoder(model.joint_names,
                                             self.mode == JointCommand.MODE_POSITION)
             self._built[n] = (model, getattr(self, "law", None), getattr(self, "gait", None),
@@ -113,10 +132,10 @@ class ControllerNode(Node):
         the same law and checks as _on_state, without message objects."""
         if status != ChainState.STATUS_RUNNING:
             return
-        x = values[self._state_index]
-        if not np.all(np.isfinite(x)):
+        xw = values[self._state_index]
+        if not np.all(np.isfinite(xw)):
             return self._refuse("state", "state contains NaN or infinite values")
-        arrays = self.values(sec + nanosec * 1e-9, x)
+        arrays = self.values(sec + nanosec * 1e-9, air_relative(xw[:-3], xw[-3:]))
         if not all(np.all(np.isfinite(a)) for a in arrays):
             return self._refuse("law", "the law gives a non-finite command for this state")
         self.pub.publish(self._encoder.encode(sec, nanosec, *arrays))
@@ -158,7 +177,11 @@ class ControllerNode(Node):
         cmd.joint_names = list(self.model.joint_names)
         try:
             # (make_state checks the array lengths against n_links and finiteness)
-            self.fill(cmd, t, common.state_from_msg(self.model, msg))
+            w = msg.wind_velocity
+            wind = np.array([w.x, w.y, w.z])
+            if not np.all(np.isfinite(wind)):
+                raise ModelInputError("wind_velocity contains NaN or infinite values")
+            self.fill(cmd, t, air_relative(common.state_from_msg(self.model, msg), wind))
         except ModelInputError as exc:
             return self._refuse("state", str(exc))
         values = list(cmd.effort) + list(cmd.position) + list(cmd.velocity) + \

@@ -462,3 +462,58 @@ def test_lockstep_run_with_a_gust_and_the_heading_controller_is_the_same_bag_twi
     assert sa[first_a:] == sb[first_b:] and len(sa) - first_a == 200
     winds = [s[-1] for s in sa[first_a:]]
     assert max(abs(w[0]) + abs(w[1]) for w in winds) > 0.5  # the gust blew in the bag
+
+
+def test_controller_nodes_feed_back_the_velocity_relative_to_the_air(tmp_path):
+    """In wind the lqr node's law sees the state relative to the air (the message's
+    wind_velocity subtracted, as the library's simulate does by default): its command for a
+    state in a 3 m/s wind equals the library's law on ChainModel(wind=...).air_relative_state
+    (an independent computation of C w), for both the sim's byte layout and a general message
+    (another frame id: the deserialising path), and differs from the law on the ground
+    velocity."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from snake_glider_msgs.msg import ChainState, JointCommand
+
+    from snake_glider_sim.model import ChainModel, Wind, lqr_controller
+    from snake_glider_sim.model import fast
+    from snake_glider_sim.nodes import common
+
+    still = ChainModel(3)
+    wind = np.array([1.0, 3.0, -0.5])
+    windy = ChainModel(3, wind=Wind(steady_m_s=wind))
+    law = lqr_controller(still)
+    x = still.fixed_point().state.copy()
+    x[3:6] += (0.1, -0.05, 0.3)  # tilted and yawed, so that C w mixes the axes
+    want = law(1.0, windy.air_relative_state(1.0, x))
+    ground = law(1.0, x)
+    assert np.max(np.abs(want - ground)) > 1e-4  # the wind matters for this law
+
+    # the sim's own layout: the numbers of the message (fast.outputs) for x, with the wind
+    enc = common.StateEncoder(3, still.joint_names)
+    values = np.zeros(enc.size)
+    ok = fast.outputs(still._plant, x, np.zeros(2), values[:enc.layout["wind_velocity"].start])
+    assert ok
+    values[enc.layout["wind_velocity"]] = wind
+    raw_fast, _, _ = enc.encode(1.0, 0, 7, values)
+    general = deserialize_message(raw_fast, ChainState)
+    general.header.frame_id = "map"  # not the sim's layout: the general decoding path
+
+    domain = new_domain()
+    proc = start("snake_glider_control", "lqr", {"n_links": 3}, domain, tmp_path / "lqr.log")
+    mon = Monitor(domain)
+    commands = []
+    mon.node.create_subscription(JointCommand, "joint_command", commands.append, 100)
+    pub = mon.node.create_publisher(ChainState, "state", 10)
+    try:
+        for raw in (raw_fast, serialize_message(general)):
+            n = len(commands)
+            t0 = time.monotonic()
+            while len(commands) == n and time.monotonic() - t0 < 90:
+                pub.publish(raw)
+                _spin_for(mon, 0.1)
+            assert len(commands) > n, (tmp_path / "lqr.log").read_text()
+            got = np.array(commands[-1].effort)
+            assert np.allclose(got, want, rtol=1e-9, atol=1e-12), (got, want, ground)
+    finally:
+        mon.close()
+        assert stop(proc) == 0
