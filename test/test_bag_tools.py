@@ -288,9 +288,11 @@ def test_recorder_never_overwrites_and_default_names_never_collide(tmp_path):
            "record"]
     recs = [subprocess.Popen(cmd, cwd=work, env=env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    # (3: both recorders and the watcher below; with 2 the watcher could stand in for a
+    # recorder still starting on a loaded machine, whose bag would then miss the run)
     sim = start("snake_glider_sim", "sim", {"initial_condition": "fixed_point",
                                             "wait_for_command": "false",
-                                            "min_subscribers": 2}, domain, tmp_path / "sim.log")
+                                            "min_subscribers": 3}, domain, tmp_path / "sim.log")
     try:
         mon = Monitor(domain)
         assert mon.spin_until(lambda m: stamp(m) > 1.0, 60)
