@@ -413,7 +413,7 @@ def round_trip_case(quick, domain=174):
         for n in (3, 20):
             m = ChainModel(n)
             enc = common.StateEncoder(n, m.joint_names)
-            raw, _, _ = enc.encode(1.0, 0, 1, np.zeros(fast.output_layout(n)["aero_force"].stop))
+            raw, _, _ = enc.encode(1.0, 0, 1, np.zeros(enc.size))
             t0 = time.monotonic()
             while pub.get_subscription_count() < 1 and time.monotonic() - t0 < 20:
                 ex.spin_once(timeout_sec=0.05)

@@ -371,8 +371,12 @@ class RecordNode(Node):
         self._time_source_subs = [sub for sub in self.subscriptions
                                   if sub.topic_name == common.CLOCK_TOPIC]
         for sub in self._time_source_subs:
-            polled.add_entity(sub)
-            sub.callback_group = polled
+            # (its QoS event handlers too: attached to the same reader, a wait set holding
+            # them wakes on every /clock message and finds nothing to do, ~4000 times a
+            # second in a lockstep run)
+            for entity in [sub, *getattr(sub, "event_handlers", ())]:
+                polled.add_entity(entity)
+                entity.callback_group = polled
         self._subs = []  # (channel or None: a clock read only for the time, subscription)
         for topic in topics:
             ros_type = DEFAULT_TOPICS[topic]
