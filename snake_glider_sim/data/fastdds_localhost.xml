@@ -23,6 +23,17 @@
           <transport_id>snake_glider_shm</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <!-- Participant announcements: 30 at 100 ms (Fast DDS: 5), so that the nodes glide
+             starts together find each other while they start: the first state came 4.3 to
+             5.4 s after glide's start, 2.3 to 2.8 s with these (benchmarks/bench_stack.py). -->
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>30</count>
+              <period><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
   </profiles>
