@@ -91,6 +91,9 @@ ACK_WAIT_S = 1.0
 #: History depth of the state, joint_states and /clock publishers when started as fast as
 #: possible (messages; paced: 10).
 STATE_DEPTH = 1000
+#: Longest wait for the subscribers to acknowledge the first state, s (see
+#: SimNode._first_state_acked).
+FIRST_ACK_WAIT_S = 2.0
 #: Most publish periods one call of the step service may advance (each takes up to ~20 ms of
 #: wall time at MAX_LINKS; all other callbacks wait meanwhile). Call again for more.
 MAX_STEP_PERIODS = 1000
@@ -793,9 +796,25 @@ class SimNode(Node):
         if self.published == 1:
             # (wall-clock stamped by the logger: the benchmark's time to the first state)
             self.get_logger().info("first state published")
+            self._first_state_acked()
         t2 = time.perf_counter()
         self.timing.add("build", t1 - t0)
         self.timing.add("publish", t2 - t1)
+
+    def _first_state_acked(self):
+        """Wait (at most FIRST_ACK_WAIT_S) until every matched reader has taken the first
+        state, clock and joint state. Discovery is asymmetric: this writer can count a reader
+        (min_subscribers, wait_for_nodes) before that reader knows the writer, and the first
+        periods' samples it discards are gone once the writer's history (10 deep when paced)
+        has moved on: a bag then starts a few tenths of a second late (seen on a loaded
+        machine: 16 of 51 states missing at the start)."""
+        from rclpy.duration import Duration
+
+        deadline = time.monotonic() + FIRST_ACK_WAIT_S
+        for pub in (self.state_pub, self.clock_pub, self.joint_pub):
+            left = deadline - time.monotonic()
+            if pub is not None and left > 0:
+                pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
 
     def close(self):
         """Called on shutdown: say how much was published (the recorder tests compare)."""
