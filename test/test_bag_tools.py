@@ -204,6 +204,19 @@ def test_namespaced_robot_records_and_replays(tmp_path):
     assert f"{published_count(sim_log)} states" in r.stdout
 
 
+def spin_until_count(mon, items, count, timeout):
+    """Spin the Monitor's node until ``items`` (filled by one of its callbacks) holds
+    ``count`` entries; False on timeout."""
+    from ros_helpers import executor
+
+    ex = executor(mon)
+    t0 = time.monotonic()
+    while len(items) < count and time.monotonic() - t0 < timeout:
+        ex.spin_once(timeout_sec=0.05)
+    ex.remove_node(mon.node)
+    return len(items) >= count
+
+
 def test_two_robots_one_clock_and_the_recorder_counts_no_false_drops(tmp_path):
     """Two sims on one domain: robot2 has publish_clock false, so /clock has one publisher;
     a recorder of robot1's topics sees robot1's sim only; and two sims on ONE state topic
@@ -230,7 +243,13 @@ def test_two_robots_one_clock_and_the_recorder_counts_no_false_drops(tmp_path):
         while time.monotonic() - t0 < 60 and \
                 len(mon.node.get_publishers_info_by_topic("/same/state")) < 2:
             time.sleep(0.2)
-        time.sleep(3.0)
+        # Then until a reader like the recorder has had ~3 s of both (a fixed sleep was too
+        # short once discovery got quicker: the sims had only just started).
+        from snake_glider_msgs.msg import ChainState
+
+        seen = []
+        mon.node.create_subscription(ChainState, "/same/state", seen.append, 1000)
+        assert spin_until_count(mon, seen, 600, 90), len(seen)
         assert clock_publishers() == 1
         assert len(mon.node.get_publishers_info_by_topic("/robot1/state")) == 1
         assert len(mon.node.get_publishers_info_by_topic("/same/state")) == 2
