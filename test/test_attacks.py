@@ -490,11 +490,22 @@ def test_state_attacks_on_controllers(tmp_path, controller, min_links):
             _spin_for(mon, 0.1)
         return commands[-1] if len(commands) > n else None
 
+    def settle():
+        """Until no command has come for 0.3 s: the answers to good states published
+        repeatedly by answered() may still be on their way (a loaded machine), and must not be
+        taken for answers to the next attack."""
+        while True:
+            n = len(commands)
+            _spin_for(mon, 0.3)
+            if len(commands) == n:
+                return
+
     try:
         good = serialize_message(_state(3))
         first = answered(good, 90)  # (start-up: imports, law for n = 3)
         assert first is not None and len(first.joint_names) == 2
         for name, raw, text in _state_attacks(min_links):
+            settle()
             n = len(commands)
             pub.publish(raw)
             _spin_for(mon, 0.2)
