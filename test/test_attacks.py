@@ -314,6 +314,9 @@ def test_service_attacks(tmp_path):
         r2 = srv.call(Step, "step", Step.Request(steps=10))
         assert not r2.success and "reset first" in r2.message and r2.step == r.step
         assert srv.call(Trigger, "resume", Trigger.Request()).success
+        # (the states the step published before the toppling may still be in this reader's
+        # queue on a loaded machine: from the first frozen one on, every state is frozen)
+        assert mon.spin_until(lambda m: m.status == 1, 10)
         mon.states.clear()
         _spin_for(mon, 0.5)
         assert len(mon.states) > 10 and all(m.status == 1 for m in mon.states)
