@@ -77,11 +77,11 @@ def _workspace(n):
 
 
 @njit(cache=True)
-def _wind_body(x, t, wind):
-    """Wind velocity at time ``t`` (s) in body components, ``C w(t)``, m/s, from the flat
-    encoding of :meth:`~snake_glider_sim.model.wind.Wind.to_array` (steady 3 floats, then 8
-    per gust: start, duration, peak, direction (3), length, encounter speed; the same
-    arithmetic as Wind.velocity). Still air returns zeros without touching the attitude."""
+def _wind_inertial(wind, t):
+    """(wx, wy, wz): inertial wind velocity at time ``t`` (s), m/s, from the flat encoding of
+    :meth:`~snake_glider_sim.model.wind.Wind.to_array` (steady 3 floats, then 8 per gust:
+    start, duration, peak, direction (3), length, encounter speed): the same arithmetic as
+    Wind.velocity, the 1-cosine gust summed over the gusts."""
     wx, wy, wz = wind[0], wind[1], wind[2]
     for at in range(3, wind.size - 7, 8):
         peak = wind[at + 2]
@@ -93,6 +93,15 @@ def _wind_body(x, t, wind):
             wx += w * wind[at + 3]
             wy += w * wind[at + 4]
             wz += w * wind[at + 5]
+    return wx, wy, wz
+
+
+@njit(cache=True)
+def _wind_body(x, t, wind):
+    """Wind velocity at time ``t`` (s) in body components, ``C w(t)``, m/s (the flat
+    encoding: :func:`_wind_inertial`). Still air returns zeros without touching the
+    attitude."""
+    wx, wy, wz = _wind_inertial(wind, t)
     if wx == 0.0 and wy == 0.0 and wz == 0.0:
         return 0.0, 0.0, 0.0
     phi, psi, chi = x[3], x[4], x[5]
@@ -111,17 +120,7 @@ def wind_velocity(wind, t):
     """Inertial wind velocity (3,), m/s, at time ``t`` from the flat encoding (the kernels'
     statement of Wind.velocity; tested equal)."""
     out = np.zeros(3)
-    out[0], out[1], out[2] = wind[0], wind[1], wind[2]
-    for at in range(3, wind.size - 7, 8):
-        peak = wind[at + 2]
-        if peak == 0.0:
-            continue
-        s = (t - wind[at]) / wind[at + 1]
-        if s >= 0.0 and s <= 1.0:
-            w = 0.5 * peak * (1.0 - math.cos(2.0 * math.pi * s))
-            out[0] += w * wind[at + 3]
-            out[1] += w * wind[at + 4]
-            out[2] += w * wind[at + 5]
+    out[0], out[1], out[2] = _wind_inertial(wind, t)
     return out
 
 
