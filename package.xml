@@ -25,8 +25,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- No rosdep keys, install with pip (requirements.txt pins them): control (python-control,
-       LQR design), numba (compiled model), mcap and mcap-ros2-support (record, replay),
-       rerun-sdk (replay, live .rrd); the studies (snake_glider_sim.analysis) also use
+       LQR design), numba (compiled model), threadpoolctl (one BLAS thread in the model's
+       solves), mcap and mcap-ros2-support (record, replay), rerun-sdk (replay, live .rrd); the studies (snake_glider_sim.analysis) also use
        matplotlib, tqdm, dask and distributed. -->
 
   <test_depend>python3-pytest</test_depend>

@@ -36,7 +36,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
-    install_requires=["numpy", "scipy", "control", "pyyaml"],
+    install_requires=["numpy", "scipy", "control", "pyyaml", "threadpoolctl"],
     zip_safe=True,
     maintainer="snake_glider developers",
     maintainer_email="snake-glider@example.org",

@@ -12,6 +12,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 from scipy.integrate import RK45
+from tolerances import divergence_time_bound
 
 from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveGait,
                                     initial_state, lqr_controller, simulate,
@@ -159,19 +160,20 @@ def test_integrator_takes_scipys_steps_on_the_same_rhs(n):
 
 
 def test_divergence_event_matches_scipy():
-    """Open loop the fixed point is unstable: the chain topples; both find about the same
-    time (to the integrator tolerance: see above) and stop exactly on the 80 deg line."""
+    """Open loop the fixed point is unstable: the chain topples; both find the same time to
+    within their global errors (tolerances.divergence_time_bound: 2 C rtol, C measured for
+    this trajectory on two OpenBLAS core types) and stop exactly on the 80 deg line."""
     model = ChainModel(3)
     x0 = initial_state(model, model.fixed_point(), 20.0, 20.0, 0.02)
     a = simulate(model, x0, 15.0, integrator="compiled")
     b = simulate(model, x0, 15.0, integrator="scipy")
     assert a.diverged and b.diverged
-    assert a.divergence_time == pytest.approx(b.divergence_time, abs=2e-3)
+    assert abs(a.divergence_time - b.divergence_time) <= divergence_time_bound(1e-6)
     assert np.degrees(max(abs(a.x[-1, 3]), abs(a.x[-1, 4]))) == pytest.approx(80.0, abs=1e-6)
     tight = dict(rtol=1e-10, atol=1e-12)
     c = simulate(model, x0, 15.0, integrator="compiled", **tight)
     d = simulate(model, x0, 15.0, integrator="scipy", **tight)
-    assert c.divergence_time == pytest.approx(d.divergence_time, abs=1e-7)
+    assert abs(c.divergence_time - d.divergence_time) <= divergence_time_bound(tight["rtol"])
     # Starting past the limit: both say diverged at t = 0 (a crossing never happens).
     x85 = initial_state(model, model.fixed_point(), 85.0, 0.0, 0.02)
     for integrator in ("compiled", "scipy"):

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq, least_squares
 
+from .blas import one_blas_thread
 from .errors import ModelInputError
 
 #: Spurious roots: angles of attack above this (from the table extension) are rejected.
@@ -122,6 +123,7 @@ def _check_pattern(pattern, n):
                               f"(one per link 2..{n}), got {pattern!r}")
 
 
+@one_blas_thread
 def family_member(model, sweep_deg, pattern):
     """The equal-angle fixed point with the given sweep and pattern (exact construction)."""
     n = model.n
@@ -179,6 +181,7 @@ def _unknowns(model):
     return np.array(idx)
 
 
+@one_blas_thread
 def find_fixed_points(model, n_starts=60, seed=0, tol=1e-9):
     """Solve the fixed-point equations from ``n_starts`` random starting guesses.
 
@@ -253,6 +256,7 @@ NEUTRAL_POLE_TOL = 1e-3
 SELECTION_SWEEPS_DEG = np.arange(-85.0, -4.0, 5.0)
 
 
+@one_blas_thread
 def select_fixed_point(model, sweeps_deg=SELECTION_SWEEPS_DEG, patterns=None,
                        rule="closed_loop", Q=None, R=None):
     """Apply the paper's rule over a grid of equal-angle family members.

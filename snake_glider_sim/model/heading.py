@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .blas import one_blas_thread
 from .errors import ModelInputError
 from .lqr import (BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT, LQRController,
                   default_weights, torque_undulation_controller, undulation_alpha)
@@ -150,6 +151,7 @@ def heading_offset(model, fixed_point):
     return float(_wrap(heading(model, x) - x[5]))
 
 
+@one_blas_thread
 def mean_yaw_rate(t, heading_rad, fit_from_s, frequency_hz=None, harmonics=3):
     """Mean yaw rate (rad/s): slope of the least-squares line through the unwrapped heading
     over ``t >= fit_from_s`` (after the transient).
@@ -470,6 +472,7 @@ class HeadingController:
     do; not inside an adaptive integrator's stages); :meth:`reset` starts over.
     """
 
+    @one_blas_thread
     def __init__(self, model, fixed_point=None, goal_heading_rad=0.0, law="undulation",
                  turns=None, on_band_rad=math.radians(5.0), long_way_band_rad=math.radians(45.0),
                  settle_s=3.0, tilt_gate_rad=math.radians(20.0),
@@ -704,6 +707,7 @@ class HeadingController:
         return 0 if best is None else best[1]
 
 
+@one_blas_thread
 def _yaw_augmented_gain(model, lqr, Q, R, yaw_max_deviation_rad):
     """K of the LQR on (x_r, chi): chi_dot (eq. 3) linearised about the fixed point,
     chi weighted 1 / yaw_max_deviation_rad^2 (Bryson), the same R."""
@@ -740,6 +744,7 @@ class HeadingRun:
     divergence_time: float | None
 
 
+@one_blas_thread
 def simulate_zoh(model, x0, t_final, controller, control_dt=0.01, n_sub=10,
                  divergence_deg=DIVERGENCE_ANGLE_DEG, feedback="air"):
     """Fly ``controller`` the way the sim node does: its torque held over each control period

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .blas import one_blas_thread
 from .errors import ModelInputError
 
 #: Bryson's rule: expected deviation of each reduced-state group (rad, m/s, rad/s).
@@ -59,6 +60,7 @@ def default_weights(model, max_deviation=None, max_torque=BRYSON_MAX_TORQUE):
     return np.diag(1.0 / xmax ** 2), np.eye(nj) / max_torque ** 2
 
 
+@one_blas_thread
 def linearize(model, fixed_point, rel_step=1e-6):
     """A, B of the reduced state about ``fixed_point`` (fourth-order central differences).
 
@@ -101,6 +103,7 @@ class LQRController:
     of h), ``frequency_hz``.
     """
 
+    @one_blas_thread
     def __init__(self, model, fixed_point, K, A, B, Q, R, amplitude=0.0,
                  frequency_hz=DEFAULT_UNDULATION_FREQUENCY_HZ,
                  max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
@@ -156,6 +159,7 @@ def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EF
     return amplitude * max_effort / effort_h
 
 
+@one_blas_thread
 def _design(model, fixed_point, Q, R):
     # (scipy's CARE directly: what python-control's lqr does here, bit for bit, without its
     # 0.7 s import of matplotlib at a controller node's start-up)

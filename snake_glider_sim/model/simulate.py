@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .blas import one_blas_thread
 from .errors import ModelInputError
 from .wind import stack_arrays
 
@@ -174,6 +175,7 @@ class BatchResult:
     peak_psi: np.ndarray
 
 
+@one_blas_thread
 def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
                    amplitude=None, frequency_hz=None, rtol=1e-6, atol=1e-8, output_dt=None,
                    divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True, winds=None,
@@ -254,6 +256,7 @@ def _overwrite_shape(model, gait, t, x, frequency_hz):
                 x[b, i, s["theta"]], x[b, i, s["theta_dot"]], _ = g(ti)
 
 
+@one_blas_thread
 def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
              method="RK45", rtol=1e-6, atol=1e-8, max_step=np.inf, output_dt=0.01,
              divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True, integrator="auto",
