@@ -244,7 +244,9 @@ def test_two_robots_one_clock_and_the_recorder_counts_no_false_drops(tmp_path):
                 len(mon.node.get_publishers_info_by_topic("/same/state")) < 2:
             time.sleep(0.2)
         # Then until a reader like the recorder has had ~3 s of both (a fixed sleep was too
-        # short once discovery got quicker: the sims had only just started).
+        # short once discovery got quicker: the sims had only just started), counted from
+        # when the recorder is recording (its start-up can be the slowest on a loaded machine).
+        assert _wait_for(tmp_path / "rec.log", "recording", 60), (tmp_path / "rec.log").read_text()
         from snake_glider_msgs.msg import ChainState
 
         seen = []

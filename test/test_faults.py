@@ -2,6 +2,7 @@
 parameters, divergence, a killed controller, killed recorders, network exposure."""
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -75,7 +76,17 @@ def test_bad_commands_are_refused_counted_and_logged_once(tmp_path):
                 _spin_for(mon, 0.03)  # (a burst would overflow the DDS queue, not our count)
         n_before = len(mon.states)
         _spin_for(mon, 2.5)
-        assert len(mon.states) > n_before + 50  # still publishing at its rate
+
+        def counted():  # (the newest /diagnostics counts every refusal sent)
+            counts = {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+            return all(int(counts.get(kind, 0)) >= 5 for kind in bad)
+
+        # (a loaded machine: fewer states in 2.5 s, the newest counts not yet published)
+        t0 = time.monotonic()
+        while (len(mon.states) <= n_before + 50 or not counted()) and \
+                time.monotonic() - t0 < 30:
+            _spin_for(mon, 0.1)
+        assert len(mon.states) > n_before + 50  # still publishing
         for m in mon.states:  # never a non-finite number in the state
             values = list(m.euler) + list(m.joint_effort) + list(m.shape_angle) + \
                 [m.head_velocity.x, m.head_velocity.y, m.head_velocity.z]
@@ -155,8 +166,12 @@ def test_divergence_is_reported_and_sim_keeps_publishing(tmp_path, on_divergence
             frozen = mon.states[-1]
             n, c = len(mon.states), len(clocks)
             _spin_for(mon, 1.0)
+            t0 = time.monotonic()  # (4 x 100 Hz: ~400 of each in 1 s, fewer when loaded)
+            while (len(mon.states) - n <= 100 or len(clocks) - c <= 100) and \
+                    time.monotonic() - t0 < 30:
+                _spin_for(mon, 0.1)
             later = mon.states[-1]
-            assert len(mon.states) - n > 100 and len(clocks) - c > 100  # 4 x 100 Hz
+            assert len(mon.states) - n > 100 and len(clocks) - c > 100
             assert later.status == 1 and list(later.euler) == list(frozen.euler)
             assert stamp(later) > stamp(frozen)  # /clock and stamps go on
             assert _call(mon, Trigger, "pause", Trigger.Request()).success  # services answer
@@ -187,13 +202,16 @@ def test_killed_controller_watchdog_then_new_controller_takes_over(tmp_path):
         assert mon.spin_until(lambda m: stamp(m) > 1.0, 60)
         lqr.send_signal(signal.SIGKILL)
         lqr.wait()
-        t_kill = time.monotonic()
-        assert mon.spin_until(lambda m: all(e == 0.0 for e in m.joint_effort), 5)
-        # Soon after the timeout: the margin allows for a loaded 2-core machine, where this
-        # monitor's own delivery lags (CI measured 0.99 s). No lower bound: the last command
-        # reached the simulator some unknown time before the kill (0.24 s seen).
-        assert time.monotonic() - t_kill < 0.3 + 2.0
-        assert "no command for 0.3 s" in log.read_text()
+        t_kill = time.time()  # (the clock of the log lines' time stamps)
+        assert mon.spin_until(lambda m: all(e == 0.0 for e in m.joint_effort), 30)
+        # Soon after the timeout, by the simulator's own time stamp of its watchdog line (not
+        # when this monitor gets the zero torques: its delivery lags on a loaded 2-core
+        # machine, CI measured 0.99 s). No lower bound: the last command reached the
+        # simulator some unknown time before the kill (0.24 s seen).
+        tripped = re.findall(r"\[(\d+\.\d+)\] \[[^]]*\]: no command for 0\.3 s",
+                             log.read_text())
+        assert tripped, log.read_text()[-2000:]
+        assert float(tripped[-1]) - t_kill < 0.3 + 2.0
         commands = []
         mon.node.create_subscription(JointCommand, "joint_command", commands.append, 100)
         lqr2 = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr2.log")

@@ -117,6 +117,7 @@ def test_heading_node_turns_toward_the_goal_and_refuses_bad_goals(tmp_path):
                      "wait_for_nodes": "heading,test_monitor"}, domain, tmp_path / "sim.log")
         assert mon.spin_until(lambda m: stamp(m) >= 8.0 - 1e-6, 120), "the run did not end"
         _spin_for(mon, 0.3)
+        mon.spin_until(lambda m: len(statuses) >= 790, 30)  # (loaded: still queued)
         assert len(statuses) >= 790, len(statuses)
         # one status per state, stamped with it (lockstep: every state is commanded)
         state_stamps = {round(stamp(m), 6) for m in mon.states}
@@ -160,6 +161,10 @@ def test_heading_node_turns_toward_the_goal_and_refuses_bad_goals(tmp_path):
         # goal is the new initial heading + 10 deg.
         goal_pub.publish(Float64(data=math.radians(10.0)))
         _spin_for(mon, 0.3)
+        t0 = time.monotonic()  # (taken before the reset: on a loaded machine that can be later)
+        while "goal heading 10 deg (initial) from topic heading_goal" not in hlog.read_text() \
+                and time.monotonic() - t0 < 30:
+            _spin_for(mon, 0.1)
         statuses.clear()
         r = _call(mon, clients, Reset, "reset", Reset.Request(to_fixed_point=True))
         assert r.success, r.message

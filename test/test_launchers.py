@@ -300,7 +300,13 @@ def test_second_glide_on_a_busy_domain_is_refused(tmp_path, launch):
     g1 = launch("glide", "--duration", "1e5", "--no-rrd", "--output", str(tmp_path / "a"),
                 domain=domain)
     try:
-        time.sleep(4.0)
+        # (until the first glide's sim publishes, not a fixed time: its start-up takes several
+        # seconds on a loaded 2-core machine, and the second must come after it)
+        watch = StateWatch(domain, "/state")
+        try:
+            assert watch.wait_for_time(0.0, 90, g1.proc), g1.proc.poll()
+        finally:
+            watch.close()
         g2 = launch("glide", "--duration", "3", "--no-rrd", "--output", str(tmp_path / "b"),
                     domain=domain)
         rc, out = g2.finish(timeout=120)

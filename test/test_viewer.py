@@ -213,6 +213,25 @@ def _column(row, suffix):
     return next(v for k, v in row.items() if k.endswith(suffix))
 
 
+def _cpu_ticks(pid):
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])  # utime + stime
+
+
+def _until_idle(proc, quiet_s=0.5, timeout=30):
+    """Until ``proc`` has used (almost) no CPU for ``quiet_s``: it has taken what was queued
+    for it (on a loaded machine that can take a while); at most ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    last = _cpu_ticks(proc.pid)
+    while time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(quiet_s)
+        now = _cpu_ticks(proc.pid)
+        if now - last <= 1:
+            return
+        last = now
+
+
 def test_rerun_view_logs_live_and_starts_a_new_recording_on_reset(tmp_path):
     domain = new_domain()
     live = tmp_path / "live.rrd"
@@ -240,6 +259,9 @@ def test_rerun_view_logs_live_and_starts_a_new_recording_on_reset(tmp_path):
                 open(tmp_path / f"sim{n}.log").read()[-2000:]
             time.sleep(0.5)
             assert stop(sim) == 0
+        # (the view logs the states it has taken before it is stopped: on a loaded machine
+        # it may still be working through the last run's)
+        _until_idle(view)
     finally:
         mon.close()
         for sim in sims:
