@@ -261,6 +261,9 @@ class SimNode(Node):
         # that falls behind for a while (its own queue is 1000 deep) catch up instead of
         # losing states. Paced, the usual 10. (Chosen at start-up.)
         depth = STATE_DEPTH if self.cfg["real_time_factor"] == 0 else 10
+        # Unpaced, wait for the acknowledgements well within the history: every ACK_EVERY
+        # states, or half the history when started paced and switched to 0 at run time.
+        self._ack_every = max(1, min(ACK_EVERY, depth // 2))
         self.state_pub = self.create_publisher(ChainState, common.STATE_TOPIC, depth)
         self.joint_pub = self.create_publisher(JointState, common.JOINT_STATES_TOPIC, depth)
         # One /clock per domain: a second simulator must not publish it (two clocks jump).
@@ -631,8 +634,10 @@ class SimNode(Node):
             if time.monotonic() - self._last_publish_wall > 0.2:
                 self.publish()
             return
-        if self._step_on_command:
-            return  # (the step follows the command: _on_raw_command)
+        # Lockstep as fast as possible: the step normally follows the command at once
+        # (_on_raw_command). A command for this state can also be here already with no step
+        # taken, e.g. when real_time_factor just changed to 0 after the controller answered:
+        # then the timer takes the step (nothing else would ask again).
         self.step_and_publish()
 
     def _waiting(self):
@@ -677,7 +682,7 @@ class SimNode(Node):
         self.timing.add("integrate", time.perf_counter() - t0)
         self.publish()
         if self.cfg["real_time_factor"] == 0 and not self.cfg["lockstep"] and \
-                self.published % ACK_EVERY == 0:
+                self.published % self._ack_every == 0:
             from rclpy.duration import Duration
 
             self.state_pub.wait_for_all_acked(Duration(nanoseconds=int(ACK_WAIT_S * 1e9)))
