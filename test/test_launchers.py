@@ -264,7 +264,8 @@ def test_two_robots_on_one_domain(tmp_path, launch):
 
 
 @pytest.mark.parametrize("case", ["mcap_name", "exists", "rrd_exists", "logs_exist",
-                                  "rrd_symlink", "duration", "ros_args", "namespace", "domain"])
+                                  "rrd_symlink", "duration", "ros_args", "namespace",
+                                  "long_namespace", "stall_timeout", "domain"])
 def test_glide_refuses_bad_arguments_in_one_line(tmp_path, launch, case):
     (tmp_path / "taken").mkdir()
     precious = tmp_path / "precious.txt"
@@ -282,6 +283,9 @@ def test_glide_refuses_bad_arguments_in_one_line(tmp_path, launch, case):
             "duration": ["--duration", "nan"],
             "ros_args": ["--ros-args", "-p", "n_links:=4"],
             "namespace": ["--namespace", "/1robot"],
+            # (300 characters: the children started, then glide died with a traceback)
+            "long_namespace": ["--namespace", "r" * 300],
+            "stall_timeout": ["--stall-timeout-s", "0"],
             "domain": []}[case]
     g = launch("glide", "--duration", "1", *args,
                domain=None if case != "domain" else "x")

@@ -136,6 +136,49 @@ class _Children:
         return {name: p.returncode for name, p, _ in self.procs}
 
 
+class _Progress:
+    """Watches the glide for a stall: a child stopped (process state T) for STOPPED_CHILD_S,
+    or the sim time standing still for ``stall_timeout_s`` wall seconds once it has started
+    (not while the sim says it is paused)."""
+
+    def __init__(self, children, stall_timeout_s):
+        self.children, self.stall_timeout_s = children, stall_timeout_s
+        self.sim_time = None
+        self.since = time.monotonic()
+        self.stopped_since = {}
+        self.next_check = 0.0
+
+    def check(self, sim_time_s, paused):
+        now = time.monotonic()
+        if sim_time_s != self.sim_time or paused:
+            self.sim_time, self.since = sim_time_s, now
+        if now >= self.next_check:
+            self.next_check = now + 0.25
+            for name, p, _ in self.children.procs:
+                if _process_state(p.pid) in ("T", "t"):
+                    first = self.stopped_since.setdefault(name, now)
+                    if now - first >= STOPPED_CHILD_S:
+                        return (f"{name} (pid {p.pid}) is stopped (SIGSTOP or a debugger) "
+                                f"for {now - first:.1f} s")
+                else:
+                    self.stopped_since.pop(name, None)
+        if self.sim_time is not None and now - self.since > self.stall_timeout_s:
+            return (f"the sim time stood still at t = {self.sim_time:.3f} s for "
+                    f"{self.stall_timeout_s:g} s (--stall-timeout-s): no child answers; "
+                    f"states: " + ", ".join(f"{name} {_process_state(p.pid) or 'gone'}"
+                                            for name, p, _ in self.children.procs))
+        return None
+
+
+def _process_state(pid):
+    """The state letter of a process (R, S, D, T, Z, ...), or None if it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return None
+
+
 def _log_tail(path, n=1):
     """The last ``n`` non-empty lines of a log, joined (for one-line errors)."""
     try:
@@ -168,6 +211,9 @@ def normalise_namespace(ns):
     if ns is None or ns.strip() in ("", "/"):
         return ""
     ns = "/" + ns.strip().strip("/")
+    if len(ns) > MAX_NAMESPACE:
+        raise ValueError(f"namespace of {len(ns)} characters is too long (at most "
+                         f"{MAX_NAMESPACE}: it prefixes every topic and service name)")
     if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", ns):
         raise ValueError(f"namespace {ns!r} is not a valid ROS namespace (tokens of letters, "
                          f"digits and _, not starting with a digit, separated by /)")
@@ -223,6 +269,17 @@ def _bag_paths(output, controller, n_links, overwrite):
 _SIM_READY = "sim: n_links="
 #: glide's watch on the states: reliable (it must see the last one), the newest 500 kept.
 MONITOR_QOS_DEPTH = 500
+#: Wall seconds without progress of the sim time (after the first state; a paused sim excepted)
+#: before glide gives up, names the stalled child and stops everything (--stall-timeout-s).
+DEFAULT_STALL_TIMEOUT_S = 30.0
+#: Wall seconds from the start until the first state (--startup-timeout-s): start-up includes
+#: the first compilation of the model's kernels on a fresh install (about a minute).
+DEFAULT_STARTUP_TIMEOUT_S = 300.0
+#: A child stopped (SIGSTOP, a debugger: process state T) for this long, s, stops the glide.
+STOPPED_CHILD_S = 2.0
+#: Longest namespace glide accepts, characters: it prefixes every topic and service name, and
+#: the middleware limits those to 255 characters with its own prefixes and suffixes.
+MAX_NAMESPACE = 100
 
 
 def _log_text(path):
@@ -254,10 +311,16 @@ def _recorded(log_path):
 
 def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=40.0,
               output=None, rrd=True, domain_id=None, real_time_factor=0.0, lockstep=True,
-              controller_params=None, timeout_s=600.0, quiet=False, namespace=None,
+              controller_params=None, stall_timeout_s=DEFAULT_STALL_TIMEOUT_S,
+              startup_timeout_s=DEFAULT_STARTUP_TIMEOUT_S, quiet=False, namespace=None,
               publish_clock=True, overwrite=False, signals=None, markers=True,
               markers_rate_hz=30.0, gusts="", goal_deg=None, heading_law=None):
     """Run sim + controller + recorder; return a dict summary.
+
+    No wall-clock limit on the glide itself: it stops when the sim time does not move for
+    ``stall_timeout_s`` (wall seconds; a paused sim excepted), when no state came within
+    ``startup_timeout_s`` of the start, or when a child is stopped (SIGSTOP) for
+    STOPPED_CHILD_S, naming the child.
 
     ``gusts``: the sim's gusts parameter (common.GUST_SYNTAX; '' none). ``goal_deg``,
     ``heading_law`` (controller "heading" only): the turn, deg, relative to the heading of
@@ -271,6 +334,11 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     if not isinstance(duration, (int, float)) or not math.isfinite(duration) or \
             not 0 < duration <= 1e6:
         raise ValueError(f"--duration must be in (0, 1e6] s of sim time, got {duration!r}")
+    for name, value in (("--stall-timeout-s", stall_timeout_s),
+                        ("--startup-timeout-s", startup_timeout_s)):
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or \
+                not 1.0 <= value <= 1e6:
+            raise ValueError(f"{name} must be in [1, 1e6] wall seconds, got {value!r}")
     controller_params = dict(controller_params or {})
     if controller == "heading":
         goal = 0.0 if goal_deg is None else goal_deg
@@ -304,7 +372,8 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     env.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", os.path.join(
         os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
         "fastdds_localhost.xml"))
-    env.setdefault("ROS_LOG_DIR", os.path.abspath(os.path.join("build", "ros_log")))
+    # The nodes' ROS log files go with the run's logs, not into the current directory.
+    env.setdefault("ROS_LOG_DIR", os.path.join(os.path.abspath(logdir), "ros_log"))
     mode = "position" if controller == "kinematic_gait" else "effort"
     sim_params = {
         "n_links": n_links, "command_mode": mode, "real_time_factor": real_time_factor,
@@ -365,6 +434,7 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE",
                                   env["FASTDDS_DEFAULT_PROFILES_FILE"])
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            os.environ.setdefault("ROS_LOG_DIR", env["ROS_LOG_DIR"])
             import rclpy
             from rclpy.context import Context
             from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -407,12 +477,23 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             ended = {ChainState.STATUS_DIVERGED, ChainState.STATUS_FAILED}
             phase("the glide")
             t0 = time.monotonic()
-            while time.monotonic() - t0 < timeout_s:
+            progress = _Progress(children, stall_timeout_s)
+            while True:
                 time.sleep(0.1)
                 header = take_states() or last.get("header")
                 msg = last["header"] = header
                 if msg is not None:
                     summary["final_time_s"] = msg[0] + msg[1] * 1e-9
+                failure = progress.check(
+                    summary["final_time_s"],
+                    msg is not None and msg[2] == ChainState.STATUS_PAUSED)
+                if failure:
+                    break
+                if msg is None and time.monotonic() - t0 > startup_timeout_s:
+                    failure = (f"no state within {startup_timeout_s:g} s of the start "
+                               f"(--startup-timeout-s; sim: "
+                               f"{_log_tail(os.path.join(logdir, 'sim.log')) or 'no output'})")
+                    break
                 if time.monotonic() >= next_graph_check or (msg is not None and not ours):
                     # Another simulator on this topic (a second glide on the domain without
                     # its own namespace) would feed this monitor and the bag: refuse. Until
@@ -435,8 +516,6 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                         or msg[2] in ended):
                     ok = True
                     break
-            else:
-                failure = f"no end of the glide within {timeout_s:g} s"
             if ok:
                 time.sleep(0.5)  # let the recorder take the last messages
         finally:
@@ -595,6 +674,14 @@ def _main(argv, signals):
                          "heading), vertical (up), -lateral, -vertical, or X,Y,Z (inertial, Z "
                          "up; e.g. 3,10,0,1,0,4), start in s of sim time; repeat for more "
                          "(e.g. --gust 3,10,lateral,4)")
+    ap.add_argument("--stall-timeout-s", type=float, default=DEFAULT_STALL_TIMEOUT_S,
+                    help="give up when the sim time has not moved for this many wall seconds "
+                         f"(a paused sim excepted; default {DEFAULT_STALL_TIMEOUT_S:g}); there "
+                         "is no limit on the glide's total wall time")
+    ap.add_argument("--startup-timeout-s", type=float, default=DEFAULT_STARTUP_TIMEOUT_S,
+                    help="give up when no state came within this many wall seconds of the "
+                         f"start (default {DEFAULT_STARTUP_TIMEOUT_S:g}: a fresh install "
+                         "compiles the model's kernels first)")
     ap.add_argument("--no-clock", action="store_true",
                     help="the sim does not publish /clock (another sim on the domain does); "
                          "the recorder then stamps with wall time")
@@ -615,7 +702,9 @@ def _main(argv, signals):
                       publish_clock=not args.no_clock, overwrite=args.overwrite,
                       signals=signals, markers=not args.no_markers,
                       markers_rate_hz=args.markers_rate_hz, gusts=";".join(args.gust),
-                      goal_deg=args.goal_deg, heading_law=args.heading_law)
+                      goal_deg=args.goal_deg, heading_law=args.heading_law,
+                      stall_timeout_s=args.stall_timeout_s,
+                      startup_timeout_s=args.startup_timeout_s)
     except ValueError as exc:
         print(f"glide: error: {exc}", file=sys.stderr)
         return 2

@@ -51,6 +51,8 @@ def stop_group(p, timeouts=STOP_TIMEOUTS, signal_count=lambda: 0):
         seen = signal_count()
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(p.pid, sig)
+            # (a stopped child, SIGSTOP or a debugger, acts on the signal only once it runs)
+            os.killpg(p.pid, signal.SIGCONT)
         deadline = time.monotonic() + timeout
         while p.poll() is None and time.monotonic() < deadline and signal_count() <= seen:
             time.sleep(0.02)
