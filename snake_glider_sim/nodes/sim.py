@@ -77,6 +77,16 @@ NEXT_RESET = "next reset"
 WALL_PERIOD_RANGE_S = (1e-6, 3600.0)
 #: Most RK4 steps per publish period (1/rate_hz / step_dt): one timer tick must stay short.
 MAX_SUBSTEPS = 10000
+#: History depth of the command subscription (messages): small, since the reader keeps the
+#: memory of the largest sample in each slot (a flood of 8 MB commands: ~+7 MiB per slot).
+COMMAND_DEPTH = 2
+#: Lockstep, waiting for the current state's command, after a refused command: the state is
+#: published again after this many wall seconds (else after REPEAT_WAITING_S), since the
+#: controller's answer may have been pushed out of the reader's history by the bad one.
+REREQUEST_S = 0.005
+#: Waiting for a (first) command: the state is published again after this many seconds, so
+#: that a newly started controller sees it.
+REPEAT_WAITING_S = 0.2
 #: Wall period of the housekeeping timer in lockstep as fast as possible (the steps themselves
 #: follow the commands): watchdog, repeats while waiting, frozen states of a stopped chain, s.
 LOCKSTEP_POLL_S = 5e-3
@@ -270,11 +280,13 @@ class SimNode(Node):
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, depth)
                           if self.cfg["publish_clock"] else None)
         # Raw (serialized) commands: the size is checked before rclpy builds Python lists
-        # of a possibly enormous message (see _on_raw_command). Depth 1: the command is held
-        # (zero-order hold), only the newest counts, and the DDS reader's history keeps
-        # (and keeps the memory of) at most one sample of a flood.
-        self.create_subscription(JointCommand, common.COMMAND_TOPIC,
-                                 common.guarded(self, self._on_raw_command), 1, raw=True)
+        # of a possibly enormous message (see _on_raw_command). Depth COMMAND_DEPTH: a flood
+        # of invalid commands must not push the controller's command out of the reader's
+        # history before it is taken (depth 1: a 720/s flood cut a lockstep glide to 5 % of
+        # its rate and tripped the watchdog), while the history's memory stays bounded.
+        self._command_sub = self.create_subscription(
+            JointCommand, common.COMMAND_TOPIC, common.guarded(self, self._on_raw_commands),
+            COMMAND_DEPTH, raw=True)
         self.create_service(Reset, "reset", common.guarded(self, self._on_reset))
         self.create_service(Trigger, "pause", common.guarded(self, self._on_pause))
         self.create_service(Trigger, "resume", common.guarded(self, self._on_resume))
@@ -297,6 +309,7 @@ class SimNode(Node):
         self.paused = False
         self.published = 0
         self._last_publish_wall = -math.inf
+        self._refused_while_waiting = False
         self.timing = common.PeriodTiming()
         self.finished = False
         self._named_ready = False
@@ -486,11 +499,25 @@ class SimNode(Node):
     def _refuse(self, kind, detail):
         """Count a bad command; log each kind once (then only on the diagnostics topic)."""
         self.refused[kind] += 1
+        self._refused_while_waiting = True
         if kind not in self._warned:
             self._warned.add(kind)
             verb = "clamped" if kind == "effort_clamped" else "refused"
             self.get_logger().warning(f"command {verb} ({kind}): {detail}; further ones are "
                                       f"counted on '{common.DIAGNOSTICS_TOPIC}', not logged")
+
+    def _on_raw_commands(self, raw):
+        """The executor's callback: this command, then whatever else is queued already (taken
+        here: one executor wake-up per message made a flood of junk cost the lockstep loop
+        more than the junk itself)."""
+        self._on_raw_command(raw)
+        sub = self._command_sub
+        for _ in range(COMMAND_DEPTH):
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, True)
+            if got is None:
+                break
+            self._on_raw_command(got[0])
 
     def _on_raw_command(self, raw):
         """Size first, then deserialise: a command with a million names would otherwise cost
@@ -630,8 +657,11 @@ class SimNode(Node):
             return
         if self._waiting():
             # A glider left alone topples: hold the state until a controller answers, and
-            # repeat it (at most every 0.2 s) so that a newly started controller sees it.
-            if time.monotonic() - self._last_publish_wall > 0.2:
+            # repeat it (at most every REPEAT_WAITING_S) so that a newly started controller
+            # sees it; soon after a refused command (REREQUEST_S), whose arrival may have
+            # pushed the controller's answer out of the history.
+            repeat = REREQUEST_S if self._refused_while_waiting else REPEAT_WAITING_S
+            if time.monotonic() - self._last_publish_wall > repeat:
                 self.publish()
             return
         # Lockstep as fast as possible: the step normally follows the command at once
@@ -797,6 +827,7 @@ class SimNode(Node):
             log_state(self._rerun, deserialize_message(state, ChainState), self._rerun_trail)
         self.published += 1
         self._last_publish_wall = time.monotonic()
+        self._refused_while_waiting = False  # (refusals since this state count)
         self.joint_pub.publish(joints)
         if self.published == 1:
             # (wall-clock stamped by the logger: the benchmark's time to the first state)
