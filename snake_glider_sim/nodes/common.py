@@ -274,6 +274,39 @@ def _params_file_error(argv):
     return None
 
 
+#: Largest ROS_DOMAIN_ID Fast DDS can map to ports with the default port base.
+MAX_DOMAIN_ID = 232
+
+
+def environment_error(env=None):
+    """The problem with the environment variables a node reads before rcl does, or None:
+    ROS_DOMAIN_ID outside 0..232 (Fast DDS prints multi-line errors and the node exits 1),
+    FASTDDS_DEFAULT_PROFILES_FILE naming no readable file (Fast DDS would go on without the
+    localhost-only profile, listening on every interface)."""
+    env = os.environ if env is None else env
+    domain = env.get("ROS_DOMAIN_ID", "").strip()
+    if domain:
+        try:
+            ok = 0 <= int(domain) <= MAX_DOMAIN_ID
+        except ValueError:
+            ok = False
+        if not ok:
+            return (f"ROS_DOMAIN_ID must be an integer 0..{MAX_DOMAIN_ID}, got "
+                    f"{_show_text(domain)}")
+    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    if profile and not (os.path.isfile(profile) and os.access(profile, os.R_OK)):
+        return (f"FASTDDS_DEFAULT_PROFILES_FILE={_show_text(profile)} is not a readable file "
+                f"(unset it to use snake_glider's localhost-only profile)")
+    return None
+
+
+def _show_text(value, limit=100):
+    """``value`` quoted for an error line, cut to ``limit`` characters."""
+    text = str(value)
+    return repr(text if len(text) <= limit else text[:limit] + "...") + (
+        f" ({len(text)} characters)" if len(text) > limit else "")
+
+
 def run_node(node_factory, argv=None):
     """Init rclpy, build the node (a one-line error and exit 2 on bad parameters), spin."""
     import rclpy
@@ -283,7 +316,7 @@ def run_node(node_factory, argv=None):
     from snake_glider_sim.model import ModelInputError
 
     args = argv if argv is not None else sys.argv
-    problem = _params_file_error(args)
+    problem = environment_error() or _params_file_error(args)
     if problem is None:
         try:
             rclpy.init(args=args)
