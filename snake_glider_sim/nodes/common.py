@@ -307,6 +307,71 @@ def _show_text(value, limit=100):
         f" ({len(text)} characters)" if len(text) > limit else "")
 
 
+#: A /clock step forward larger than this (s of sim time) from the newest accepted clock is
+#: not believed (a forged 2**31-1 s made a bag "68 years" long); a step back is taken (the
+#: simulator restarts its clock at 0 on a reset).
+MAX_CLOCK_JUMP_S = 3600.0
+
+
+class ClockGuard:
+    """Plausibility of the /clock a use_sim_time node lives by: a negative time is refused
+    (rclpy's time source raised on it and the node died), and so is a forward jump of more
+    than MAX_CLOCK_JUMP_S; a step back is taken and counted (a reset). Counts: ``refused``,
+    ``went_back``."""
+
+    def __init__(self):
+        self.last_ns = None
+        self.refused = 0
+        self.went_back = 0
+
+    def check(self, sec, nanosec):
+        """None if the clock (sec, nanosec) may be taken, else why not."""
+        if sec < 0:
+            self.refused += 1
+            return f"negative time {sec} s"
+        ns = sec * 1_000_000_000 + nanosec
+        if self.last_ns is not None and ns - self.last_ns > MAX_CLOCK_JUMP_S * 1e9:
+            self.refused += 1
+            return (f"a jump of {(ns - self.last_ns) * 1e-9:.0f} s ahead (more than "
+                    f"{MAX_CLOCK_JUMP_S:g} s in one step)")
+        if self.last_ns is not None and ns < self.last_ns:
+            self.went_back += 1
+        self.last_ns = ns
+        return None
+
+
+def guard_sim_time(node):
+    """Put a ClockGuard in front of rclpy's time source of ``node`` (its /clock subscription,
+    now or when use_sim_time is set later); refusals are logged once, then counted
+    (``node.clock_guard``)."""
+    source = getattr(node, "_time_source", None)
+    if source is None:
+        return None
+    rule = ClockGuard()
+    original = source.clock_callback
+    logged = set()
+
+    def clock_callback(msg):
+        problem = rule.check(msg.clock.sec, msg.clock.nanosec)
+        if problem is None:
+            if rule.went_back and "back" not in logged:
+                logged.add("back")
+                node.get_logger().info("/clock went back (a reset of the simulator?): "
+                                       "sim time taken from the new value")
+            return original(msg)
+        if "refused" not in logged:
+            logged.add("refused")
+            node.get_logger().warning(f"/clock refused: {problem}; the node's sim time stays "
+                                      "at the last plausible value (further ones counted)")
+
+    source.clock_callback = clock_callback  # (used when the subscription is made later)
+    sub = getattr(source, "_clock_sub", None)
+    if sub is not None:
+        sub.callback = clock_callback
+    node.clock_guard = rule
+    return rule
+
+
 def run_node(node_factory, argv=None):
     """Init rclpy, build the node (a one-line error and exit 2 on bad parameters), spin."""
     import rclpy
@@ -334,6 +399,7 @@ def run_node(node_factory, argv=None):
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    guard_sim_time(node)
     spin_until_shutdown(node)
     return 0
 
