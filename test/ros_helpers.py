@@ -38,7 +38,9 @@ def start(package, exe, params, domain, log_path, ros_args=()):
                             cwd=REPO)
 
 
-def stop(proc, sig=signal.SIGINT, timeout=20):
+def stop(proc, sig=signal.SIGINT, timeout=60):
+    # (60 s only bounds the wait: a node's clean exit can take tens of seconds on a 2-core
+    # machine under heavy load; a fresh-clone CI run saw a controller SIGKILLed after 20 s)
     if proc.poll() is None:
         proc.send_signal(sig)
         try:
