@@ -128,6 +128,18 @@ def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCAL
 
 
 class MarkersNode(Node):
+    OWN_PARAMETERS = tuple(PARAMETERS) + ("forces",)
+
+    def _refuse_parameter_changes(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        mine = [p.name for p in params if p.name in self.OWN_PARAMETERS]
+        if not mine:
+            return SetParametersResult(successful=True)  # (rclpy's own, e.g. use_sim_time)
+        return SetParametersResult(
+            successful=False, reason=f"markers reads its parameters at start-up only "
+                                     f"({', '.join(mine)}): restart it with the new values")
+
     def __init__(self):
         super().__init__("markers")
         from snake_glider_msgs.msg import ChainState
@@ -152,6 +164,9 @@ class MarkersNode(Node):
         forces = self.get_parameter("forces").value
         if not isinstance(forces, bool):
             raise ValueError(f"parameter forces must be true or false, got {forces!r}")
+        # Read at start-up only: a change at run time is refused with the reason, not
+        # reported successful with no effect.
+        self.add_on_set_parameters_callback(self._refuse_parameter_changes)
         self.rate_hz = float(values["rate_hz"])
         self.trail_length = int(values["trail_length"])
         self.force_scale = float(values["force_scale_m_per_n"])
