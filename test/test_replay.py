@@ -164,4 +164,4 @@ def test_metadata_yaml_that_lies_is_not_followed(tmp_path):
         r = run_replay(str(bag), "--output", str(tmp_path / f"b{i}.rrd"))
         assert r.returncode == 0 and "Traceback" not in r.stderr, (paths, r.stderr)
         assert r.stdout.split("->")[0] == run_replay(EXAMPLE_MCAP, "--output", str(
-            tmp_path / "ref.rrd")).stdout.split("->")[0], paths  # every state once
+            tmp_path / f"ref{i}.rrd")).stdout.split("->")[0], paths  # every state once

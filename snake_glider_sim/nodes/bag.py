@@ -15,6 +15,28 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 CHAIN_STATE = "snake_glider_msgs/msg/ChainState"
 #: Largest n_links a replayed state may claim (the simulator's own bound is lower).
 MAX_LINKS = 1000
+#: Largest |coordinate| of a drawn point, m: 1e5 km, far beyond any glide (the simulator has
+#: no ground: 1e5 s of falling at ~10 m/s is 1e3 km). A state further out is not drawn.
+MAX_POSITION_M = 1e8
+#: Longest joint name drawn (an entity path of the plots), characters.
+MAX_NAME_CHARS = 64
+#: Characters of a name (topic, type, encoding) quoted in an error or a warning.
+QUOTE_CHARS = 100
+
+
+def quote(text, limit=QUOTE_CHARS):
+    """``text`` for a one-line message: control characters escaped, at most ``limit``
+    characters of it, the rest counted (a 5 MB topic name is not printed whole)."""
+    text = str(text)
+    cut = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[:limit])
+    return cut if len(text) <= limit else f"{cut}... ({len(text)} characters)"
+
+
+def quote_list(names, limit=3):
+    """At most ``limit`` quoted names, joined, and how many more there are."""
+    names = list(names)
+    text = ", ".join(quote(n) for n in names[:limit])
+    return text if len(names) <= limit else f"{text} and {len(names) - limit} more"
 
 
 class ReplayError(Exception):
@@ -103,6 +125,16 @@ def valid_chain_state(msg):
                 and len(msg.joint_effort) == n - 1 and len(msg.roll_pitch_yaw) == 3
                 and len(msg.euler) == 3 and len(msg.aero_force) in (0, n)):
             return False
+        # The joint names become entity paths (plots/joints/NAME/...): short plain names
+        # only (the simulator's are joint_1 ... joint_{n-1}).
+        if not all(isinstance(j, str) and 0 < len(j) <= MAX_NAME_CHARS and
+                   j.replace("_", "").isascii() and j.replace("_", "").isalnum()
+                   for j in msg.joint_names):
+            return False
+        # A point far out would make the drawing (the ground under the trajectory) huge.
+        if not all(abs(c) <= MAX_POSITION_M for p in msg.link_points
+                   for c in (p.x, p.y, p.z)):
+            return False
         # What is drawn and plotted must be finite (the simulator never publishes NaN; a
         # crafted file may).
         numbers = [c for p in msg.link_points for c in (p.x, p.y, p.z)]
@@ -115,6 +147,23 @@ def valid_chain_state(msg):
         return all(math.isfinite(x) for x in numbers) and stamp.sec >= 0
     except (AttributeError, TypeError, ValueError):
         return False
+
+
+def _chunk_records(chunk, damaged):
+    """The records of one chunk, its CRC checked (when the writer stored one, as rosbag2 and
+    our recorder do); a chunk that fails the check or does not decompress or parse is counted
+    in ``damaged`` and gives nothing: the chunk framing around it is intact, so the file goes
+    on after it."""
+    from mcap.stream_reader import breakup_chunk
+
+    if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+        raise ValueError(f"a chunk claims {chunk.uncompressed_size} bytes "
+                         f"(limit {MAX_CHUNK_BYTES})")
+    try:
+        return breakup_chunk(chunk, validate_crc=True)
+    except Exception:  # noqa: BLE001  (CRC mismatch, bad compression, bad records inside)
+        damaged[0] += 1
+        return []
 
 
 class StateStream:
@@ -163,8 +212,9 @@ class StateStream:
             self.count += 1
             yield msg
         if self.skipped:
-            self.warnings.append(f"{self.skipped} messages on {self.topic} do not decode as a "
-                                 f"consistent, finite {CHAIN_STATE}; skipped")
+            self.warnings.append(f"{self.skipped} messages on {quote(self.topic)} do not "
+                                 f"decode as a consistent, finite {CHAIN_STATE} (within "
+                                 f"{MAX_POSITION_M:g} m, plain joint names); skipped")
 
     def _peek(self):
         """Decode up to the first good message, so that a file with none fails before
@@ -179,8 +229,9 @@ def _records(file, warnings, read_so_far):
     damage after the first readable messages becomes a warning, before them an error."""
     from mcap.exceptions import McapError
     from mcap.records import Chunk
-    from mcap.stream_reader import StreamReader, breakup_chunk
+    from mcap.stream_reader import StreamReader
 
+    damaged = [0]
     try:
         with open(file, "rb") as fh:
             # Front to back (not through the summary at the end), so that a file cut short,
@@ -188,19 +239,21 @@ def _records(file, warnings, read_so_far):
             for record in StreamReader(fh, emit_chunks=True,
                                        record_size_limit=MAX_CHUNK_BYTES).records:
                 if isinstance(record, Chunk):
-                    if record.uncompressed_size > MAX_CHUNK_BYTES:
-                        raise ValueError(f"a chunk claims {record.uncompressed_size} bytes "
-                                         f"(limit {MAX_CHUNK_BYTES})")
-                    yield from breakup_chunk(record)
+                    yield from _chunk_records(record, damaged)
                 else:
                     yield record
     except (McapError, EOFError, ValueError, KeyError, IndexError, struct_error,
             UnicodeDecodeError, MemoryError) as exc:
-        why = f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+        why = f"{type(exc).__name__}: {quote(' '.join(str(exc).split()), 200)}"
         if not read_so_far():
             raise ReplayError(f"{file}: cannot be read ({why})") from None
         warnings.append(f"{file}: file is damaged after {read_so_far()} state messages "
                         f"({why}); replaying what was readable")
+    finally:
+        # (a file whose every chunk is damaged has no state topic: open_states says so)
+        if damaged[0]:
+            warnings.append(f"{file}: {damaged[0]} damaged chunk(s) (CRC mismatch or "
+                            f"unreadable data) skipped; their messages are left out")
 
 
 def _messages(file, channel_ids, warnings):
@@ -248,12 +301,13 @@ def open_states(path, topic=None):
                     continue
                 if schema is None or schema.name != CHAIN_STATE:
                     refused.setdefault(record.topic, "its type is "
-                                       f"{schema.name if schema else 'unknown'}, "
+                                       f"{quote(schema.name) if schema else 'unknown'}, "
                                        f"not {CHAIN_STATE}")
                 elif record.message_encoding != "cdr" or schema.encoding != "ros2msg":
                     refused[record.topic] = (
-                        f"message encoding {record.message_encoding!r} / schema "
-                        f"encoding {schema.encoding!r} (only cdr / ros2msg are read)")
+                        f"message encoding {quote(repr(record.message_encoding))} / schema "
+                        f"encoding {quote(repr(schema.encoding))} (only cdr / ros2msg are "
+                        f"read)")
                 else:
                     ids.setdefault(record.topic, {})[record.id] = schema
             elif isinstance(record, Message):
@@ -264,17 +318,18 @@ def open_states(path, topic=None):
     if not found:
         if refused:
             t, why = next(iter(refused.items()))
-            raise ReplayError(f"{path}: topic {t} cannot be replayed: {why}")
-        what = f"topic {topic}" if topic else "a topic named 'state' (in any namespace)"
+            more = f" (and {len(refused) - 1} other state topics)" if len(refused) > 1 else ""
+            raise ReplayError(f"{path}: topic {quote(t)} cannot be replayed: {why}{more}")
+        what = f"topic {quote(topic)}" if topic else "a topic named 'state' (in any namespace)"
         raise ReplayError(f"{path}: no {CHAIN_STATE} messages on {what}")
     if len(found) > 1:
-        raise ReplayError(f"{path}: several state topics ({', '.join(sorted(found))}); "
+        raise ReplayError(f"{path}: several state topics ({quote_list(sorted(found))}); "
                           "choose one with --topic")
     (chosen, per_file), = found.items()
     stream = StateStream(files, chosen,
                          [(f, set(ch), dict(ch)) for f, ch in per_file], warnings)
     if not stream._peek():
-        raise ReplayError(f"{path}: no message on {chosen} is a readable, consistent "
+        raise ReplayError(f"{path}: no message on {quote(chosen)} is a readable, consistent "
                           f"{CHAIN_STATE}")
     return stream
 

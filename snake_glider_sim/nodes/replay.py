@@ -16,7 +16,12 @@ recording has the heading controller's ``heading_status``, its goal (``world/gli
 heading_goal``, a horizontal arrow from the centre of mass, and ``plots/heading/goal``) and
 error (``plots/heading/error``), with a blueprint that lays out the views (``blueprint()``: a
 3D view following the chain, a world view, the plots).
-Bad files (missing, empty, truncated, not MCAP, no snake_glider state) give a one-line error.
+Bad files (missing, empty, truncated, not MCAP, no snake_glider state) give a one-line error;
+chunks whose CRC does not match (or that do not decompress) are skipped and counted in a
+warning; states that are not consistent, finite, within bag.MAX_POSITION_M or with plain joint
+names are skipped and counted. The output is never the input, never an existing file without
+``--overwrite``, never a symbolic link; it appears only once complete (a disk that fills
+up: one line, exit 1, nothing left behind).
 """
 from __future__ import annotations
 
@@ -29,7 +34,7 @@ import numpy as np
 
 
 
-from .bag import ReplayError, read_states  # noqa: E402  (ReplayError: part of this API)
+from .bag import ReplayError, quote, read_states  # noqa: E402  (ReplayError: part of this API)
 
 
 def _read_states(path, topic=None):
@@ -363,9 +368,131 @@ def _stamp_s(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+class OutputError(ReplayError):
+    """The .rrd could not be written (disk full, I/O error); nothing was left behind."""
+
+
+class _RrdWriter:
+    """Where the rerun SDK's file sink writes: a FIFO (in a private temporary folder) that a
+    thread drains into ``<dir>/.<name>.*.partial`` next to the output, renamed onto the output
+    once complete.
+
+    The rerun file sink does not survive a failed write (ENOSPC, EIO): its writer thread
+    dies, a flush then waits forever and so does the SDK's shutdown at exit. Here every write
+    to the disk is ours: on an error the partial file is removed at once and the FIFO drained
+    to nowhere, so the SDK never sees a failure and the error is one line. A file that existed
+    at the output (``--overwrite``, or glide's .rrd) is replaced only by a complete one."""
+
+    def __init__(self, rrd_path):
+        import tempfile
+        import threading
+
+        self.path = rrd_path
+        parent = os.path.dirname(os.path.abspath(rrd_path)) or "."
+        self.error, self.discard, self._renamed = None, False, False
+        self._fd = self._out = self.partial = self._thread = None
+        try:
+            self._fifo_dir = tempfile.mkdtemp(prefix="snake_glider_rrd_")
+        except OSError as exc:
+            raise OutputError(f"no temporary folder for the .rrd FIFO ({exc.strerror})") \
+                from None
+        self.fifo = os.path.join(self._fifo_dir, "rrd")
+        try:
+            os.mkfifo(self.fifo, 0o600)
+            # (the read end first, non-blocking: the SDK's open of the write end then returns)
+            self._fd = os.open(self.fifo, os.O_RDONLY | os.O_NONBLOCK)
+            fd, self.partial = tempfile.mkstemp(
+                dir=parent, prefix=f".{os.path.basename(rrd_path)}.", suffix=".partial")
+        except OSError as exc:
+            self.close()
+            raise OutputError(f"{quote(rrd_path, 200)}: cannot write ({exc.strerror})") \
+                from None
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # (mkstemp's 0600: the mode a plain open gives)
+        self._out = os.fdopen(fd, "wb")
+        self._thread = threading.Thread(target=self._drain, name="rrd-writer", daemon=True)
+
+    def start(self):
+        """After the SDK opened the FIFO (RecordingStream.save): drain it."""
+        import fcntl
+
+        flags = fcntl.fcntl(self._fd, fcntl.F_GETFL)
+        fcntl.fcntl(self._fd, fcntl.F_SETFL, flags & ~os.O_NONBLOCK)
+        self._thread.start()
+
+    def _drain(self):
+        # (while it runs, only this thread touches the partial file)
+        while True:
+            try:
+                data = os.read(self._fd, 1 << 20)
+            except OSError as exc:
+                self._fail(exc)
+                return
+            if not data:  # the SDK closed its end: the recording is complete
+                return
+            if not self.discard:
+                try:
+                    self._out.write(data)
+                except OSError as exc:  # ENOSPC, EIO, EFBIG, ...: drain on, to nowhere
+                    self._fail(exc)
+
+    def _fail(self, exc):
+        if self.error is None:
+            self.error = exc.strerror or type(exc).__name__
+        self.abort()
+
+    def abort(self):
+        """From now on nothing is written; the partial file is gone at once."""
+        self.discard = True
+        try:
+            os.remove(self.partial)
+        except OSError:
+            pass
+
+    def finish(self, timeout_s=60.0):
+        """After the SDK's disconnect: the complete file renamed onto the output; raises
+        OutputError (the partial file removed) when anything failed."""
+        self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            self.error = self.error or "the rerun SDK did not finish writing"
+        if self.error is None:
+            try:
+                self._out.flush()
+                os.fsync(self._out.fileno())  # (a full disk may say so only here)
+                self._out.close()
+                os.replace(self.partial, self.path)
+                self._renamed = True
+            except OSError as exc:
+                self.error = exc.strerror or type(exc).__name__
+        self.close()
+        if self.error is not None:
+            raise OutputError(f"{quote(self.path, 200)}: cannot write ({self.error}); the "
+                              f"partial .rrd was removed")
+
+    def close(self):
+        """Remove everything of this writer but a finished output (also when interrupted)."""
+        import shutil
+
+        if not self._renamed and self.partial is not None:
+            self.abort()
+        if self._thread is None or not self._thread.is_alive():
+            for close in ((self._out.close if self._out is not None else None),
+                          (lambda: os.close(self._fd)) if self._fd is not None else None):
+                try:
+                    if close is not None:
+                        close()
+                except OSError:
+                    pass
+            self._out = self._fd = None
+        shutil.rmtree(self._fifo_dir, ignore_errors=True)
+
+
 def mcap_to_rrd(mcap_path, rrd_path, topic=None):
     """Write a Rerun recording of a bag folder or MCAP; returns (number of states, warning
-    or None). The recording is streamed (bag.open_states), never held whole in memory."""
+    or None). The recording is streamed (bag.open_states), never held whole in memory. The
+    output appears only when complete (an existing file is replaced then); a failed write
+    (disk full, I/O error) raises OutputError with nothing left behind."""
     import rerun as rr
 
     from .bag import open_states
@@ -379,11 +506,27 @@ def mcap_to_rrd(mcap_path, rrd_path, topic=None):
     last = [None]
     status_warnings = []
     statuses = heading_statuses(mcap_path, status_warnings)
-    rec = rr.RecordingStream("snake_glider_replay")
-    rec.save(rrd_path)
-    log_states(rec, states, statuses=statuses)
-    rec.flush()
-    rec.disconnect()
+    writer = _RrdWriter(rrd_path)
+    rec = None
+    try:
+        rec = rr.RecordingStream("snake_glider_replay")
+        rec.save(writer.fifo)
+        writer.start()
+        log_states(rec, states, statuses=statuses)
+        rec.flush()
+        rec.disconnect()
+        rec = None
+        writer.finish()
+    finally:
+        if rec is not None:  # interrupted or failed: nothing is kept; the SDK lets go
+            writer.abort()
+            try:
+                rec.disconnect()
+            except Exception:  # noqa: BLE001  (already failing: the first error counts)
+                pass
+            if writer._thread.is_alive():
+                writer._thread.join(10.0)
+        writer.close()
     stream = last[0]
     return stream.count, ("; ".join(dict.fromkeys(stream.warnings + status_warnings)) or None)
 
@@ -426,7 +569,7 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
     try:
         count, warning = mcap_to_rrd(mcap_path, rrd_path, topic)
         if warning:
-            print(f"replay: warning: {warning}", file=sys.stderr)
+            print(f"replay: warning: {one_line(warning)}", file=sys.stderr)
         cmd = [rerun_binary(), "--serve-web", "--bind", SERVE_BIND, "--port", str(grpc_port),
                "--web-viewer-port", str(web_port), rrd_path]
         # From here a stop signal is only noted: the loop below stops the server.
@@ -452,6 +595,18 @@ def serve(mcap_path, rrd_path=None, grpc_port=SERVE_GRPC_PORT, web_port=SERVE_WE
             shutil.rmtree(tmpdir, ignore_errors=True)
 
 
+#: Longest error or warning line replay prints, characters (names in it are quoted shorter,
+#: bag.quote; this bounds what a recording full of damage can add up to).
+MAX_MESSAGE_CHARS = 2000
+
+
+def one_line(text, limit=MAX_MESSAGE_CHARS):
+    """``text`` on one line, at most ``limit`` characters (the rest counted)."""
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else \
+        f"{text[:limit]}... ({len(text) - limit} more characters)"
+
+
 def main(argv=None):
     import signal
 
@@ -467,7 +622,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="Replay a snake_glider recording into Rerun")
     ap.add_argument("mcap", metavar="BAG", help="a bag folder (what record writes) or a .mcap")
     ap.add_argument("--output", help="the .rrd to write (default: BAG.rrd, next to the bag); "
-                                     "never the input, never inside the input bag folder")
+                                     "never the input, never inside the input bag folder, "
+                                     "never through a symbolic link")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace an existing --output .rrd (it is replaced only once the new "
+                         "one is complete)")
     ap.add_argument("--topic", default=None,
                     help="the state topic (default: the one named 'state', any namespace)")
     ap.add_argument("--serve", action="store_true",
@@ -478,34 +637,52 @@ def main(argv=None):
                     help=f"--serve: web viewer port (default {SERVE_WEB_PORT})")
     args = ap.parse_args(argv)
 
-    def check_output(src, out):
+    def check_output(src, out, overwrite):
         """Refuse (ReplayError) an output that is the input, lies in the input bag folder, is
-        an MCAP recording, a directory, or cannot be written."""
-        if os.path.isdir(out):
-            raise ReplayError(f"--output {out} is a directory; give a .rrd file name")
+        an MCAP recording, a directory, a symbolic link, exists (without ``overwrite``), is
+        not a regular file, or cannot be written."""
+        shown = quote(out, 200)
+        if os.path.isdir(out) and not os.path.islink(out):
+            raise ReplayError(f"--output {shown} is a directory; give a .rrd file name")
         real_out, real_src = os.path.realpath(out), os.path.realpath(src)
         if os.path.isdir(src):
             if real_out == real_src or real_out.startswith(real_src.rstrip(os.sep) + os.sep):
-                raise ReplayError(f"--output {out} is inside the input bag folder {src}; "
-                                  f"write the .rrd elsewhere")
+                raise ReplayError(f"--output {shown} is inside the input bag folder "
+                                  f"{quote(src, 200)}; write the .rrd elsewhere")
         elif real_out == real_src or (os.path.exists(src) and os.path.exists(out)
                                       and os.path.samefile(src, out)):
-            raise ReplayError(f"--output {out} is the input; replay never writes over its "
+            raise ReplayError(f"--output {shown} is the input; replay never writes over its "
                               f"input")
         if os.path.isfile(out):
-            with open(out, "rb") as fh:
-                if fh.read(8) == b"\x89MCAP0\r\n":
-                    raise ReplayError(f"--output {out} is an MCAP recording; replay does not "
-                                      f"write over recordings")
+            try:
+                with open(out, "rb") as fh:
+                    magic = fh.read(8)
+            except OSError:
+                magic = b""
+            if magic == b"\x89MCAP0\r\n":
+                raise ReplayError(f"--output {shown} is an MCAP recording; replay does not "
+                                  f"write over recordings")
+        # As glide and record: nothing is written over without --overwrite, and never
+        # through a symbolic link (that could land anywhere), --overwrite or not.
+        if os.path.islink(out):
+            raise ReplayError(f"--output {shown} is a symbolic link; replay does not write "
+                              f"through one (give the file itself or another name)")
+        if os.path.lexists(out):
+            if not overwrite:
+                raise ReplayError(f"--output {shown} exists; choose another name or pass "
+                                  f"--overwrite")
+            if not os.path.isfile(out):
+                raise ReplayError(f"--output {shown} is not a regular file; replay writes "
+                                  f"only .rrd files")
         parent = os.path.dirname(os.path.abspath(out))
         if not os.path.isdir(parent):
-            raise ReplayError(f"--output {out}: no directory {parent}")
+            raise ReplayError(f"--output {shown}: no directory {quote(parent, 200)}")
         existed = os.path.lexists(out)
         try:  # (as root, os.access says yes to nearly everything: try it)
             with open(out, "ab"):
                 pass
         except OSError as exc:
-            raise ReplayError(f"--output {out}: cannot write ({exc.strerror})") from None
+            raise ReplayError(f"--output {shown}: cannot write ({exc.strerror})") from None
         if not existed:
             os.remove(out)
 
@@ -517,26 +694,22 @@ def main(argv=None):
             out = (args.mcap.rstrip(os.sep) if os.path.isdir(args.mcap)
                    else os.path.splitext(args.mcap)[0]) + ".rrd"
         if out is not None:
-            check_output(args.mcap, out)
+            check_output(args.mcap, out, args.overwrite)
         converting = out is not None
         if args.serve:
             return serve(args.mcap, out, args.grpc_port, args.web_port, args.topic)
         count, warning = mcap_to_rrd(args.mcap, out, args.topic)
     except ReplayError as exc:
-        print(f"replay: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"replay: error: {one_line(exc)}", file=sys.stderr)
+        return 1 if isinstance(exc, OutputError) else 2
     except KeyboardInterrupt:
         signum = caught[-1] if caught else signal.SIGINT
-        if converting:
-            try:
-                os.remove(out)  # half written
-            except OSError:
-                pass
+        # (mcap_to_rrd removed its partial file; an existing output is left as it was)
         print(f"replay: interrupted by {signal.Signals(signum).name}"
-              + (f"; {out} not written" if converting else ""), file=sys.stderr)
+              + (f"; {quote(out, 200)} not written" if converting else ""), file=sys.stderr)
         return 128 + signum
     if warning:
-        print(f"replay: warning: {warning}", file=sys.stderr)
+        print(f"replay: warning: {one_line(warning)}", file=sys.stderr)
     print(f"replay: {count} states -> {out}")
     return 0
 

@@ -28,6 +28,9 @@ import sys
 import time
 
 os.environ.setdefault("RERUN_ANALYTICS", "0")
+# The rerun SDK's own (Rust) log lines, multi-line and repeated while a viewer is away: the
+# node says what happens itself, in one line each (set RUST_LOG to see them).
+os.environ.setdefault("RUST_LOG", "off")
 
 from . import common  # noqa: E402
 from .rerun_env import BIND, check_free, check_ports, rerun_binary  # noqa: E402
@@ -43,6 +46,12 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        durability=DurabilityPolicy.VOLATILE)
 #: Seconds a started rerun binary gets to open its gRPC port.
 SERVER_START_TIMEOUT_S = 20.0
+#: Seconds between checks that the viewer's gRPC port listens (nothing is sent to a port
+#: where nothing listens: the rerun SDK would block for seconds in connect and for ever in a
+#: flush), and how long one check may take.
+PROBE_PERIOD_S, PROBE_TIMEOUT_S = 1.0, 0.3
+#: Seconds the last states get to reach the viewer when a recording ends.
+FLUSH_TIMEOUT_S = 2.0
 
 
 #: The servers this process started (own process groups); stopped however it ends.
@@ -68,6 +77,34 @@ def _port_open(port):
 
 def _check_free(opt, port):
     check_free(opt, port, ViewError)
+
+
+def endpoint(url):
+    """(host, port) of a Rerun gRPC URL; raises ViewError."""
+    from urllib.parse import urlsplit
+
+    from .bag import quote
+
+    try:
+        parts = urlsplit(url)
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise ViewError(f"--connect {quote(url)}: {exc}") from None
+    if not host:
+        raise ViewError(f"--connect {quote(url)}: no host in the URL")
+    if port is None:
+        port = 80 if parts.scheme == "rerun+http" else 443
+    return host, port
+
+
+def _reachable(host, port, timeout=PROBE_TIMEOUT_S):
+    """Whether something accepts a TCP connection on host:port (a refused or silent port:
+    no), and why not."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True, ""
+    except OSError as exc:
+        return False, exc.strerror or "timed out"
 
 
 def parse_args(argv):
@@ -105,8 +142,11 @@ def parse_args(argv):
             raise ViewError(f"--save {args.save}: directory {parent} is not writable")
     elif args.connect is not None:
         if not args.connect.startswith(("rerun+http://", "rerun+https://", "rerun://")):
-            raise ViewError(f"--connect {args.connect}: a Rerun gRPC URL looks like "
+            from .bag import quote
+
+            raise ViewError(f"--connect {quote(args.connect)}: a Rerun gRPC URL looks like "
                             f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy")
+        endpoint(args.connect)
     elif not args.serve and not (os.environ.get("DISPLAY") or
                                  os.environ.get("WAYLAND_DISPLAY")):
         raise ViewError("no display to spawn the viewer on (DISPLAY unset); use --serve, "
@@ -132,6 +172,9 @@ class RerunViewNode(Node):
         self.logged = 0
         self.server = None
         self.url = None
+        self.viewer_up = None   # whether the viewer's port listened at the last check
+        self.not_drawn = 0      # states that came while no viewer listened
+        self.undelivered = False  # a recording ended with states the viewer did not take
         # (the subscription first: once a server runs, nothing slow or failing comes after)
         self.create_subscription(ChainState, common.STATE_TOPIC,
                                  common.guarded(self, self._on_state), STATE_QOS)
@@ -166,6 +209,32 @@ class RerunViewNode(Node):
                 where = f"a native viewer ({self.url})"
         self.get_logger().info(f"logging {self.resolve_topic_name(common.STATE_TOPIC)} to "
                                f"{where}")
+        if self.url is not None:
+            self.endpoint = endpoint(self.url)
+            self.get_logger().info(f"connecting to {self.url}")
+            self._probe()
+            self.create_timer(PROBE_PERIOD_S, common.guarded(self, self._probe))
+
+    def _probe(self):
+        """Check that the viewer listens; say so when that changes. A viewer that went away
+        (its window closed) ends the recording: the next state after it is back starts a new
+        one."""
+        up, why = _reachable(*self.endpoint)
+        if up == self.viewer_up:
+            return
+        host, port = self.endpoint
+        if up:
+            self.get_logger().info(f"connected: a viewer listens on {host}:{port}")
+        elif self.viewer_up is None:
+            self.get_logger().warning(
+                f"nothing listens on {host}:{port} ({why}); still connecting (checked every "
+                f"{PROBE_PERIOD_S:g} s): states are not drawn until a viewer is there")
+        else:
+            self.get_logger().warning(
+                f"the viewer on {host}:{port} is gone ({why}); its recording ended, "
+                f"reconnecting (checked every {PROBE_PERIOD_S:g} s)")
+            self._end_recording()
+        self.viewer_up = up
 
     def _start_rerun(self, opts, own_group):
         from .processes import die_with_parent
@@ -216,18 +285,35 @@ class RerunViewNode(Node):
         self.get_logger().info(f"recording {self.recordings} (n_links {msg.n_links})")
 
     def _end_recording(self):
-        if self.rec is not None:
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
+        """Flush (a viewer: for at most FLUSH_TIMEOUT_S, one that is gone takes nothing) and
+        let go of the recording; never raises (a closed viewer is no error of the node)."""
+        if self.rec is None:
+            return
+        rec, self.rec = self.rec, None
+        try:
+            # (a file, --save, takes everything however long that takes)
+            rec.flush(**({"timeout_sec": FLUSH_TIMEOUT_S} if self.url is not None else {}))
+        except Exception:  # noqa: BLE001  (the SDK says why only in words)
+            self.undelivered = True
+        try:
+            rec.disconnect()
+        except Exception:  # noqa: BLE001
+            self.undelivered = True
 
     def _on_state(self, msg):
         from . import replay
         from .bag import valid_chain_state
 
         if not valid_chain_state(msg):
-            self.get_logger().warning("state with arrays inconsistent with n_links ignored",
-                                      throttle_duration_sec=5.0)
+            self.get_logger().warning("state that is not a consistent, finite ChainState "
+                                      "(arrays of n_links, positions within bounds, plain "
+                                      "joint names) ignored", throttle_duration_sec=5.0)
+            return
+        if self.url is not None and not self.viewer_up:
+            self.not_drawn += 1
+            if self.not_drawn == 1:
+                self.get_logger().info(f"first state received; no viewer on {self.url} yet: "
+                                       f"not drawn until one listens")
             return
         t = common.msg_to_time(msg.header.stamp)
         if self.rec is None or t < self.last[0] - 1e-9 or msg.n_links != self.last[1]:
@@ -250,8 +336,13 @@ class RerunViewNode(Node):
         self._end_recording()
         _stop_servers()
         self.server = None
-        print(f"rerun_view: logged {self.logged} states in {self.recordings} recording(s)",
-              flush=True)
+        extra = ""
+        if self.not_drawn:
+            extra += f"; {self.not_drawn} states not drawn (no viewer on {self.url})"
+        if self.undelivered:
+            extra += "; the viewer was gone, its last states may not have reached it"
+        print(f"rerun_view: logged {self.logged} states in {self.recordings} recording(s)"
+              f"{extra}", flush=True)
 
 
 def main(argv=None):

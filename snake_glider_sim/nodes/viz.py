@@ -197,13 +197,36 @@ def rotation_quaternion(m):
     return q / np.linalg.norm(q)
 
 
-def ground_grid(lo_xy, hi_xy, z_m, spacing_m=1.0):
+#: Most lines of the ground grid along each axis: a trajectory wider than this many metres
+#: gets a coarser grid (2, 5, 10, 20, ... m), so that the drawing stays small however far the
+#: chain went.
+MAX_GRID_LINES = 200
+
+
+def grid_spacing(lo_xy, hi_xy, spacing_m=1.0, max_lines=MAX_GRID_LINES):
+    """The grid spacing for lo_xy..hi_xy: ``spacing_m``, or the smallest 1-2-5 x 10^k
+    multiple of it with at most ``max_lines`` lines along each axis."""
+    span = float(np.max(np.asarray(hi_xy, dtype=float) - np.asarray(lo_xy, dtype=float)))
+    if not np.isfinite(span):
+        raise ValueError("the ground extent is not finite")
+    step = spacing_m
+    while span / step + 3 > max_lines:
+        for f in (2.0, 2.5, 2.0):  # 1 -> 2 -> 5 -> 10
+            step *= f
+            if span / step + 3 <= max_lines:
+                break
+    return step
+
+
+def ground_grid(lo_xy, hi_xy, z_m, spacing_m=1.0, max_lines=MAX_GRID_LINES):
     """Line segments (k, 2, 3) of a square grid covering lo_xy..hi_xy (widened to whole
-    spacings plus one) at height ``z_m``: the ground plane under a trajectory."""
+    spacings plus one) at height ``z_m``: the ground plane under a trajectory. The spacing is
+    ``spacing_m`` or coarser (``grid_spacing``): at most ``max_lines`` lines per axis."""
+    spacing_m = grid_spacing(lo_xy, hi_xy, spacing_m, max_lines)
     lo = np.floor(np.asarray(lo_xy, dtype=float) / spacing_m) * spacing_m - spacing_m
     hi = np.ceil(np.asarray(hi_xy, dtype=float) / spacing_m) * spacing_m + spacing_m
-    xs = np.arange(lo[0], hi[0] + 0.5 * spacing_m, spacing_m)
-    ys = np.arange(lo[1], hi[1] + 0.5 * spacing_m, spacing_m)
+    xs = np.arange(lo[0], hi[0] + 0.5 * spacing_m, spacing_m)[:max_lines]
+    ys = np.arange(lo[1], hi[1] + 0.5 * spacing_m, spacing_m)[:max_lines]
     segs = [((x, lo[1], z_m), (x, hi[1], z_m)) for x in xs]
     segs += [((lo[0], y, z_m), (hi[0], y, z_m)) for y in ys]
     return np.array(segs, dtype=float)
