@@ -105,8 +105,9 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 _WRITE_FAILED = []
 #: A forward step of /clock beyond this much sim time past the newest accepted /clock is
 #: refused (the simulator's longest step is 1 / rate_hz = 10 s; a pause keeps its clock going
-#: in periods; a reset or restart goes back, which is accepted), s.
-MAX_CLOCK_JUMP_S = 3600.0
+#: in periods; a reset or restart goes back, which is accepted), s: the rule every node's
+#: time source follows (common.ClockGuard).
+MAX_CLOCK_JUMP_S = common.MAX_CLOCK_JUMP_S
 #: No publisher sends states faster than this (the simulator's shortest wall period is 1 us,
 #: sim.WALL_PERIOD_RANGE_S; it reaches a few kHz): a step gap of more states than fit in the
 #: wall time between two receptions (plus the slack below, for delivery latency) is a jump.
