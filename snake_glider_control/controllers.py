@@ -52,15 +52,27 @@ class ControllerNode(Node):
     #: (n+1 points and n forces of 24 bytes, seven float64 arrays of ~n, n-1 names).
     MAX_STATE_BYTES = 1024 + common.MAX_LINKS * 400
 
+    #: Reason given when a parameter that cannot change at run time is set.
+    RESTART = "cannot change at run time; restart the controller with the new value"
+
+    @classmethod
+    def rules(cls):
+        """The node's parameters (common.ParameterRule): the same rules check start-up
+        values, params files and set_parameters. Subclasses add their own."""
+        return {"n_links": common.ParameterRule(
+            0, "number of links the law is built for (0: from the first state message)",
+            cls.min_links, common.MAX_LINKS, zero="from the state",
+            runtime="n_links " + cls.RESTART + " (0: take it from the state)")}
+
     def __init__(self, name):
         super().__init__(name)
-        self.declare_parameter("n_links", 0)  # 0: take it from the first state message
-        n = self.get_parameter("n_links").value
-        if not isinstance(n, int) or (n != 0 and not self.min_links <= n <= common.MAX_LINKS):
-            raise ModelInputError(f"parameter n_links must be 0 (from the state) or an integer "
-                                  f"in {self.min_links}..{common.MAX_LINKS}, got {n!r}")
-        self.fixed_n = n
         self.callback_errors = 0
+        self.parameter_rules = self.rules()
+        self.cfg = common.declare_rules(self, self.parameter_rules)
+        for name_, value in self.cfg.items():
+            self.cfg[name_] = self.check_extra(name_, value)
+        n = self.cfg["n_links"]
+        self.fixed_n = n
         self.refused = 0
         self._last_logged = {}
         self.model = None
@@ -70,8 +82,51 @@ class ControllerNode(Node):
         # Raw: the size is checked before rclpy builds Python lists of a huge message.
         self.create_subscription(ChainState, common.STATE_TOPIC,
                                  common.guarded(self, self._on_raw_state), 10, raw=True)
+        self.add_on_set_parameters_callback(
+            common.guarded(self, self._on_set_parameters, parameters=True))
         if n:
             self._build(n)
+
+    # ------------------------------------------------------------------ parameters
+    def check_extra(self, name, value):
+        """A node's own rule beyond its table (ModelInputError naming the problem)."""
+        return value
+
+    def _on_set_parameters(self, params):
+        """Run-time changes by the start-up rules: refused with the reason, or applied (the
+        law rebuilt for every chain built so far, used from the next state on)."""
+        from rcl_interfaces.msg import SetParametersResult
+
+        changed, reason = common.changes_by_rules(self.parameter_rules, self.cfg, params)
+        if reason is None:
+            try:
+                for name, value in changed.items():
+                    changed[name] = self.check_extra(name, value)
+                if changed:
+                    self.apply(dict(self.cfg, **changed), changed)
+            except ModelInputError as exc:
+                reason = str(exc)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
+        self.cfg.update(changed)
+        if changed:
+            self.get_logger().info("parameters " + ", ".join(
+                f"{k}={v!r}" for k, v in changed.items()) + " applied")
+        return SetParametersResult(successful=True)
+
+    def apply(self, cfg, changed):
+        """Rebuild what depends on the ``changed`` parameters (``cfg``: all new values) for
+        every chain built so far; raise ModelInputError to refuse the change. Only called
+        for parameters whose rule's runtime is None."""
+        built = {n: (entry[0],) + tuple(self.rebuild(entry[0], entry[1], entry[2], cfg)) +
+                 entry[3:] for n, entry in self._built.items()}  # (all, before any is used)
+        self._built = built
+        if self.model is not None:
+            self._build(self.model.n)
+
+    def rebuild(self, model, law, gait, cfg):
+        """(law, gait) for ``model`` with the parameters ``cfg``."""
+        return law, gait
 
     def _build(self, n):
         if n not in self._built:
@@ -209,41 +264,73 @@ class LQRNode(ControllerNode):
 
 
 class TorqueUndulationNode(LQRNode):
-    """Equation (6): LQR plus alpha_u h sin(2 pi f t); parameters amplitude, frequency_hz."""
+    """Equation (6): LQR plus alpha_u h sin(2 pi f t); parameters amplitude, frequency_hz
+    (both applied at run time: the law is rebuilt with the same gain)."""
+
+    #: Largest amplitude (normalised: 1 gives the library's max_effort, 0.0005 N m RMS joint
+    #: torque) and frequency, Hz, the node accepts.
+    MAX_AMPLITUDE = 10.0
+    MAX_FREQUENCY_HZ = 20.0
+
+    @classmethod
+    def rules(cls):
+        return dict(super().rules(), **{
+            "amplitude": common.ParameterRule(
+                0.5, "normalised torque-undulation amplitude (1 = 0.0005 N m RMS joint torque)",
+                0.0, cls.MAX_AMPLITUDE),
+            "frequency_hz": common.ParameterRule(1.4, "torque-undulation frequency, Hz", 0.0,
+                                                 cls.MAX_FREQUENCY_HZ, "Hz")})
 
     def __init__(self):
-        self._amplitude = None
         super().__init__("torque_undulation")
 
     def build(self, model):
-        if self._amplitude is None:
-            self.declare_parameter("amplitude", 0.5)
-            self.declare_parameter("frequency_hz", 1.4)
-            self._amplitude = True
         self.law = torque_undulation_controller(
-            model, amplitude=float(self.get_parameter("amplitude").value),
-            frequency_hz=float(self.get_parameter("frequency_hz").value))
+            model, amplitude=float(self.cfg["amplitude"]),
+            frequency_hz=float(self.cfg["frequency_hz"]))
+
+    def rebuild(self, model, law, gait, cfg):
+        from snake_glider_sim.model import LQRController
+
+        # The same gain and fixed point: only the periodic term changes.
+        return LQRController(model, law.fixed_point, law.K, law.A, law.B, law.Q, law.R,
+                             amplitude=float(cfg["amplitude"]),
+                             frequency_hz=float(cfg["frequency_hz"]),
+                             max_effort=law.max_effort), gait
 
 
 class KinematicGaitNode(ControllerNode):
-    """Equation (7) as position commands (joint angles, rates and accelerations)."""
+    """Equation (7) as position commands (joint angles, rates and accelerations); parameters
+    frequency_hz, amplitude_rad, link1_in_wave (applied at run time: the wave is rebuilt, the
+    next command is of the new wave at the state's time)."""
 
     mode = JointCommand.MODE_POSITION
+    #: Largest gait frequency the node accepts, Hz (the simulator's passive gait: 0.01..20).
+    MAX_FREQUENCY_HZ = 20.0
+
+    @classmethod
+    def rules(cls):
+        return dict(super().rules(), **{
+            "frequency_hz": common.ParameterRule(1.6, "travelling-wave frequency, Hz", 0.0,
+                                                 cls.MAX_FREQUENCY_HZ, "Hz"),
+            "amplitude_rad": common.ParameterRule(float(np.pi / 2), "wave amplitude A, rad "
+                                                  "(pi/2 in the paper)", 0.0, float(np.pi),
+                                                  "rad"),
+            "link1_in_wave": common.ParameterRule(False, "link 1 takes part in the wave")})
 
     def __init__(self):
-        self._declared = False
         super().__init__("kinematic_gait")
 
     def build(self, model):
-        if not self._declared:
-            self.declare_parameter("frequency_hz", 1.6)
-            self.declare_parameter("amplitude_rad", float(np.pi / 2))
-            self.declare_parameter("link1_in_wave", False)
-            self._declared = True
-        self.gait = TravellingWaveGait(
-            model.n, float(self.get_parameter("frequency_hz").value),
-            float(self.get_parameter("amplitude_rad").value),
-            bool(self.get_parameter("link1_in_wave").value))
+        self.gait = self._gait(model, self.cfg)
+
+    @staticmethod
+    def _gait(model, cfg):
+        return TravellingWaveGait(model.n, float(cfg["frequency_hz"]),
+                                  float(cfg["amplitude_rad"]), bool(cfg["link1_in_wave"]))
+
+    def rebuild(self, model, law, gait, cfg):
+        return law, self._gait(model, cfg)
 
     def values(self, t, x):
         """Joint angles, rates and accelerations (rad, rad/s, rad/s^2) of eq. (7) at t."""
@@ -274,16 +361,37 @@ class HeadingNode(ControllerNode):
     STATUS_TOPIC = "heading_status"
     FRAMES = ("absolute", "initial")
 
+    @classmethod
+    def rules(cls):
+        from snake_glider_sim.model.heading import LAWS
+
+        def restart(name):
+            return (f"{name} cannot change at run time; restart the heading controller with "
+                    "the new value")
+
+        return dict(super().rules(), **{
+            "goal_heading_deg": common.ParameterRule(
+                0.0, "goal heading, deg, in the frame of goal_frame (applied at once)"),
+            "goal_frame": common.ParameterRule("absolute", "'absolute' or 'initial' (relative "
+                                               "to the first heading)", choices=cls.FRAMES,
+                                               runtime=restart("goal_frame")),
+            "law": common.ParameterRule("undulation", "heading law", choices=tuple(LAWS),
+                                        runtime=restart("law")),
+            "settle_s": common.ParameterRule(3.0, "settling time of the heading law, s", 1e-3,
+                                             1e4, "s", runtime=restart("settle_s")),
+            "on_band_deg": common.ParameterRule(5.0, "on-heading band, deg", 0.01, 90.0, "deg",
+                                                runtime=restart("on_band_deg"))})
+
     def __init__(self):
         self.law = None
-        self._checked = False
+        self._goal_deg = None
         self._h0 = None          # heading of the first state of this run (goal_frame initial)
         self._t_last = None
         self._law_now = None
         self.goals_refused = 0
         self._goal_logged = -math.inf
         super().__init__("heading")
-        self._declare_and_check()
+        self._take_cfg()
         from std_msgs.msg import Float64
 
         from snake_glider_msgs.msg import HeadingStatus
@@ -292,74 +400,37 @@ class HeadingNode(ControllerNode):
         self.status_pub = self.create_publisher(HeadingStatus, self.STATUS_TOPIC, 10)
         self.create_subscription(Float64, self.GOAL_TOPIC,
                                  common.guarded(self, self._on_goal), 10)
-        self.add_on_set_parameters_callback(
-            common.guarded(self, self._on_set_parameters, parameters=True))
         self.get_logger().info(
             f"heading: law {self.law_name}, goal {self._goal_deg:g} deg "
             f"({self.goal_frame}), goal topic '{self.GOAL_TOPIC}' (std_msgs/Float64, rad)")
 
     # ------------------------------------------------------------------ parameters
-    def _declare_and_check(self):
-        if self._checked:
-            return
-        from snake_glider_sim.model.heading import LAWS
+    def _take_cfg(self):
+        """The start-up parameters (checked by the rules) as attributes."""
+        if self._goal_deg is None:
+            self._goal_deg = float(self.cfg["goal_heading_deg"])
+        self.goal_frame = self.cfg["goal_frame"]
+        self.law_name = self.cfg["law"]
+        self.settle_s = float(self.cfg["settle_s"])
+        self.on_band_deg = float(self.cfg["on_band_deg"])
 
-        self._checked = True
-        self.declare_parameter("goal_heading_deg", 0.0)
-        self.declare_parameter("goal_frame", "absolute")
-        self.declare_parameter("law", "undulation")
-        self.declare_parameter("settle_s", 3.0)
-        self.declare_parameter("on_band_deg", 5.0)
-        g = self.get_parameter
-        self._goal_deg = self._check_goal(g("goal_heading_deg").value, "parameter goal_heading_deg",
-                                          "deg")
-        self.goal_frame = g("goal_frame").value
-        if self.goal_frame not in self.FRAMES:
-            raise ModelInputError(f"parameter goal_frame must be one of {self.FRAMES}, got "
-                                  f"{self.goal_frame!r}")
-        self.law_name = g("law").value
-        if self.law_name not in LAWS:
-            raise ModelInputError(f"parameter law must be one of {LAWS}, got "
-                                  f"{self.law_name!r}")
-        self.settle_s = self._check_range(g("settle_s").value, "settle_s", 1e-3, 1e4, "s")
-        self.on_band_deg = self._check_range(g("on_band_deg").value, "on_band_deg", 0.01, 90.0,
-                                             "deg")
-
-    @staticmethod
-    def _check_range(value, name, lo, hi, unit):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not (math.isfinite(value) and lo <= value <= hi):
-            raise ModelInputError(f"parameter {name} must be a number in {lo:g}..{hi:g} {unit}, "
-                                  f"got {value!r}")
-        return float(value)
+    def check_extra(self, name, value):
+        if name == "goal_heading_deg":
+            return self._check_goal(value, "parameter goal_heading_deg", "deg")
+        return value
 
     def _check_goal(self, value, what, unit):
         limit = self.MAX_GOAL_RAD if unit == "rad" else math.degrees(self.MAX_GOAL_RAD)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ModelInputError(f"{what} must be a number ({unit}), got {value!r}")
+            raise ModelInputError(f"{what} must be a number ({unit}), got {value!r}"[:200])
         if not math.isfinite(value) or abs(value) > limit:
             raise ModelInputError(f"{what} must be finite and within +-{limit:g} {unit}, "
                                   f"got {value!r}")
         return float(value)
 
-    def _on_set_parameters(self, params):
-        from rcl_interfaces.msg import SetParametersResult
-
-        new_goal = None
-        for p in params:
-            if p.name == "goal_heading_deg":
-                try:
-                    new_goal = self._check_goal(p.value, "parameter goal_heading_deg", "deg")
-                except ModelInputError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-            elif p.name in ("goal_frame", "law", "settle_s", "on_band_deg", "n_links") and \
-                    p.value != self.get_parameter(p.name).value:
-                return SetParametersResult(
-                    successful=False, reason=f"{p.name} cannot change at run time; restart the "
-                                             "heading controller with the new value")
-        if new_goal is not None:
-            self._set_goal_deg(new_goal, "parameter goal_heading_deg")
-        return SetParametersResult(successful=True)
+    def apply(self, cfg, changed):
+        if "goal_heading_deg" in changed:
+            self._set_goal_deg(changed["goal_heading_deg"], "parameter goal_heading_deg")
 
     # ------------------------------------------------------------------ goal
     def _on_goal(self, msg):
@@ -398,7 +469,7 @@ class HeadingNode(ControllerNode):
     def build(self, model):
         from snake_glider_sim.model.heading import HeadingController
 
-        self._declare_and_check()
+        self._take_cfg()
         self.law = HeadingController(model, law=self.law_name, settle_s=self.settle_s,
                                      on_band_rad=math.radians(self.on_band_deg))
         self._h0 = None

@@ -8,7 +8,13 @@ paper (issue 13, STUDIES.md): yaw-rate (mean yaw drift of torque undulation) and
 ``<output>/<study>_summary.txt`` (also printed). Grids default to the paper's; ``--quick``
 selects a coarse preset (what the tests run). Sweeps run on all local cores, or on a Dask
 cluster with ``--scheduler tcp://host:port``; finished chunks are kept in
-``<output>/.cache`` and a re-run with the same arguments resumes.
+``<output>/.cache`` and a re-run with the same arguments resumes (a damaged chunk there is
+reported and computed again).
+
+Limits: a run flies at most MAX_TRAJECTORIES (1,000,000) trajectories: the product of the
+sizes of the study's grids and lists (--n, --phi-deg, --psi-deg, --amplitudes,
+--frequencies-hz, --links, ...) must not exceed it (refused before anything is allocated);
+link numbers are at most the model library's 1000, --t-final at most 1e5 s.
 """
 from __future__ import annotations
 
@@ -18,7 +24,19 @@ import sys
 import time
 
 from ..model import ModelInputError
+from ..model.chain import MAX_LINKS
 from ..model.lqr import BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT
+from ..model.simulate import MAX_T_FINAL_S
+
+#: Most trajectories one run may ask for (the product of its grid and list sizes).
+MAX_TRAJECTORIES = 1_000_000
+#: Most local worker processes (--workers).
+MAX_WORKERS = 1024
+#: Options whose sizes multiply into the number of trajectories: (start, stop, step) grids
+#: and lists.
+GRID_OPTIONS = ("phi_deg", "psi_deg", "amplitudes", "frequencies_hz", "links")
+LIST_OPTIONS = ("n", "phi_i_deg", "goals_deg", "laws", "controllers",
+                "directions", "lengths_m", "peaks_m_s")
 
 #: Paper-size defaults and the quick presets, per study (flag name -> value).
 DEFAULTS = {
@@ -166,12 +184,86 @@ def resolve(args):
             raise ModelInputError(f"--{flag.replace('_', '-')} must be a positive torque, N m")
     if args.chunk_size < 1:
         raise ModelInputError("--chunk-size must be >= 1")
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        raise ModelInputError(f"--workers must be in 1..{MAX_WORKERS}, got {args.workers}")
     if not args.t_final > 0:
         raise ModelInputError("--t-final must be positive")
+    for flag in ("t_final", "basin_t_final"):
+        value = getattr(args, flag, None)
+        if value is not None and not 0 < value <= MAX_T_FINAL_S:
+            raise ModelInputError(f"--{flag.replace('_', '-')} must be in (0, "
+                                  f"{MAX_T_FINAL_S:g}] s, got {value:g}")
     if getattr(args, "n", None) is not None and any(n < 3 for n in args.n):
         raise ModelInputError("--n: the controlled studies need n >= 3 (LQR on two joints)")
+    for flag in ("n", "example_n"):
+        values = getattr(args, flag, None)
+        values = [values] if isinstance(values, int) else values
+        if values is not None and any(v > MAX_LINKS for v in values):
+            raise ModelInputError(f"--{flag.replace('_', '-')}: link numbers must be at most "
+                                  f"{MAX_LINKS}, got {max(values)}")
+    check_size(args)
     args.output = os.path.abspath(args.output)
     return args
+
+
+def grid_size(spec, flag):
+    """Number of points of a (start, stop, step) grid (as studies.frange makes it), computed
+    without making it; ModelInputError naming ``flag`` for a grid that is not one."""
+    import math
+
+    start, stop, step = (float(v) for v in spec)
+    if not all(math.isfinite(v) for v in (start, stop, step)):
+        raise ModelInputError(f"--{flag} {start:g} {stop:g} {step:g}: need finite numbers")
+    if step <= 0 or stop < start:
+        raise ModelInputError(f"--{flag}: range {start:g} {stop:g} {step:g}: need step > 0 and "
+                              "stop >= start")
+    count = (stop - start) / step + 0.5
+    if not count < 1e15:  # (inf: 1e300 / 1e-300; a float count is enough to refuse it)
+        return count
+    return math.floor(count) + 1
+
+
+def check_size(args):
+    """Refuse a run of more than MAX_TRAJECTORIES trajectories (or a --links grid beyond the
+    library's link numbers) before any grid is made."""
+    sizes = {}
+    for name in GRID_OPTIONS:
+        spec = getattr(args, name, None)
+        if spec is not None:
+            sizes[name] = grid_size(spec, name.replace("_", "-"))
+    for name in LIST_OPTIONS:
+        values = getattr(args, name, None)
+        if isinstance(values, (list, tuple)):
+            sizes[name] = len(values)
+    if "links" in sizes and (args.links[0] < 2 or
+                             args.links[0] + (sizes["links"] - 1) * args.links[2] >
+                             MAX_LINKS + 0.5):
+        raise ModelInputError(f"--links: link numbers must be in 2..{MAX_LINKS}, got the grid "
+                              f"{' '.join(f'{v:g}' for v in args.links)}")
+    total = 1
+    for k in sizes.values():
+        total *= k
+    if total > MAX_TRAJECTORIES:
+        big = max(sizes, key=sizes.get)
+        raise ModelInputError(
+            f"--{big.replace('_', '-')} gives {sizes[big]:.3g} points; with "
+            + " x ".join(f"--{k.replace('_', '-')} ({v:.3g})" for k, v in sizes.items())
+            + f" the run would fly {total:.3g} trajectories, more than the limit of "
+              f"{MAX_TRAJECTORIES} (cli.MAX_TRAJECTORIES)")
+
+
+def check_output(path):
+    """The output folder exists (made) and is writable, else ModelInputError naming it."""
+    import tempfile
+
+    try:
+        os.makedirs(path, exist_ok=True)
+        os.makedirs(os.path.join(path, ".cache"), exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise ModelInputError(f"--output {path[:100]}: cannot write there ({type(exc).__name__}"
+                              f"{': ' + exc.strerror if exc.strerror else ''})") from None
 
 
 def main(argv=None):
@@ -181,13 +273,18 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         args = resolve(args)
-        os.makedirs(args.output, exist_ok=True)
+        check_output(args.output)
         runner = SweepRunner(os.path.join(args.output, ".cache"), workers=args.workers,
                              scheduler=args.scheduler, progress=not args.no_progress)
         t0 = time.perf_counter()
         lines = STUDIES[args.study](args, runner)
     except (ModelInputError, ValueError) as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"error: {' '.join(str(exc).split())[:400]}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # (a file of the output that cannot be written, ...)
+        where = f" {str(exc.filename)[:100]}" if exc.filename else ""
+        print(f"error: cannot write{where} ({type(exc).__name__}"
+              f"{': ' + exc.strerror if exc.strerror else ''})", file=sys.stderr)
         return 2
     wall = time.perf_counter() - t0
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else \
@@ -198,8 +295,13 @@ def main(argv=None):
                  f"rest resumed from {os.path.join(args.output, '.cache')}")
     lines = [f"# {args.study}{' (quick preset)' if args.quick else ''}"] + lines + [tail]
     stem = args.study.replace("-", "_")
-    with open(os.path.join(args.output, f"{stem}_summary.txt"), "w") as fh:
-        fh.write("\n".join(lines) + "\n")
+    try:
+        with open(os.path.join(args.output, f"{stem}_summary.txt"), "w") as fh:
+            fh.write("\n".join(lines) + "\n")
+    except OSError as exc:
+        print(f"error: --output {args.output[:100]}: cannot write the summary "
+              f"({type(exc).__name__})", file=sys.stderr)
+        return 2
     print("\n".join(lines))
     print(f"wrote {args.output}/{stem}.csv, {stem}.png, {stem}_summary.txt")
     return 0

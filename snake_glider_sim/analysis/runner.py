@@ -9,7 +9,10 @@ integrator. :class:`SweepRunner` runs the tasks
 * with a progress bar and an ETA (tqdm, on stderr);
 * saving each finished chunk under ``<output>/.cache/`` named by a hash of the task and of the
   model's source files, so that a re-run with the same arguments loads what is done and
-  computes only the rest (and a changed model does not reuse stale results).
+  computes only the rest (and a changed model does not reuse stale results). Each chunk file
+  holds its result and a SHA-256 digest of it: a chunk that cannot be read, is truncated,
+  empty or does not match its digest (e.g. overwritten with NaN) is reported in one warning
+  line on stderr and computed again, never used as data.
 
 Results are returned in task order, so the same arguments give the same data file whatever
 the order in which chunks finished.
@@ -29,6 +32,9 @@ import numpy as np
 from ..model import ChainModel, ModelInputError, torque_undulation_controller
 from ..model.lqr import default_weights
 from .cells import kinematic_undulation_outcomes, torque_undulation_outcomes
+
+#: Seconds to wait for a Dask scheduler (--scheduler) to answer before giving up.
+SCHEDULER_TIMEOUT_S = 15.0
 
 _MODEL_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "model")
 
@@ -121,27 +127,51 @@ class SweepRunner:
         self.total = 0      # chunks asked for so far
 
     def _path(self, task):
-        return os.path.join(self.cache_dir, task_key(task) + ".npy")
+        return os.path.join(self.cache_dir, task_key(task) + ".npz")
 
     def _save(self, task, result):
         path = self._path(task)
         tmp = path + f".tmp{os.getpid()}"
+        result = np.asarray(result)
         with open(tmp, "wb") as fh:
-            np.save(fh, result)
+            np.savez(fh, result=result, digest=np.array(_digest(result)))
         os.replace(tmp, path)  # atomic: an interrupted run leaves no half chunk
+
+    @staticmethod
+    def _load(path):
+        """(result, None) of a chunk file, or (None, why it cannot be used)."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if not hasattr(data, "files") or set(data.files) != {"result", "digest"}:
+                    return None, "not a chunk file"
+                result, digest = data["result"], str(data["digest"])
+        except Exception as exc:  # (EOFError, ValueError, OSError, zipfile.BadZipFile, ...)
+            return None, f"cannot be read ({type(exc).__name__})"
+        if result.dtype.kind not in "fiub":
+            return None, f"unexpected data type {result.dtype}"
+        if digest != _digest(result):
+            return None, "its data does not match its digest"
+        return result, None
 
     def run(self, tasks, desc="cells"):
         """Results of ``tasks`` (list of arrays, in task order)."""
         from tqdm import tqdm
 
         results = [None] * len(tasks)
-        todo = []
+        todo, damaged = [], []
         for i, task in enumerate(tasks):
             path = self._path(task)
             if os.path.exists(path):
-                results[i] = np.load(path)
-            else:
-                todo.append(i)
+                results[i], why = self._load(path)
+                if why is None:
+                    continue
+                damaged.append((path, why))
+            todo.append(i)
+        if damaged:
+            path, why = damaged[0]
+            print(f"warning: {len(damaged)} damaged chunk(s) in the resume cache "
+                  f"{self.cache_dir} (first: {os.path.basename(path)}: {why}); computing "
+                  "them again", file=sys.stderr)
         sizes = [_size(t) for t in tasks]
         bar = tqdm(total=sum(sizes), initial=sum(sizes[i] for i in range(len(tasks))
                                                  if i not in set(todo)),
@@ -158,14 +188,35 @@ class SweepRunner:
             bar.close()
         return results
 
+    def _client(self):
+        """A distributed.Client of the scheduler, or ModelInputError naming the address (in at
+        most about SCHEDULER_TIMEOUT_S)."""
+        import logging
+
+        from distributed import Client
+
+        # (distributed logs each failed connection attempt; the one-line error says it all)
+        log = logging.getLogger("distributed")
+        level = log.level
+        log.setLevel(logging.CRITICAL)
+        try:
+            return Client(self.scheduler, timeout=f"{SCHEDULER_TIMEOUT_S:g}s")
+        except (OSError, ValueError, TypeError) as exc:  # (TimeoutError is an OSError)
+            text = " ".join(str(exc).split())[:100]
+            raise ModelInputError(f"--scheduler {str(self.scheduler)[:100]}: no Dask scheduler "
+                                  f"answered there within {SCHEDULER_TIMEOUT_S:g} s "
+                                  f"({type(exc).__name__}{': ' + text if text else ''})") \
+                from None
+        finally:
+            log.setLevel(level)
+
     def _execute(self, tasks, todo):
         if not todo:
             return
         if self.scheduler:
-            from distributed import Client
             from distributed import as_completed as dask_completed
 
-            with Client(self.scheduler, timeout="30s") as client:
+            with self._client() as client:
                 futures = {client.submit(evaluate, tasks[i], True, pure=False): i
                            for i in todo}
                 for fut in dask_completed(futures):
@@ -180,6 +231,14 @@ class SweepRunner:
             futures = {pool.submit(evaluate, tasks[i], True): i for i in todo}
             for fut in as_completed(futures):
                 yield futures[fut], fut.result()
+
+
+def _digest(result):
+    """SHA-256 of an array's type, shape and bytes (what a chunk file is checked against)."""
+    a = np.ascontiguousarray(result)
+    h = hashlib.sha256(f"{a.dtype.str}{a.shape}".encode())
+    h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def _size(task):

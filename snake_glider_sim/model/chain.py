@@ -66,6 +66,10 @@ _Z = np.array([0.0, 0.0, 1.0])
 #: Implementations of the right-hand side: "fast" (compiled, :mod:`.fast`) and "reference"
 #: (the NumPy code in this module, the readable statement and the tests' oracle).
 BACKENDS = ("fast", "reference")
+#: Largest chain ChainModel builds (links). Memory and time grow with n^2 (the (n, n-1) shape
+#: Jacobian; one right-hand side call at n = 1000 takes about a second); the ROS nodes accept
+#: 2..100 (nodes.common.MAX_LINKS), bag files up to 1000.
+MAX_LINKS = 1000
 
 
 def _skew_batch(a):
@@ -213,7 +217,7 @@ class ChainModel:
     Parameters
     ----------
     n_links : int
-        Number of links, >= 2.
+        Number of links, 2..MAX_LINKS (1000).
     params : Parameters, optional
         Physical parameters (defaults: :class:`Parameters`).
     aerodynamics : bool
@@ -229,11 +233,16 @@ class ChainModel:
     """
 
     def __init__(self, n_links, params=None, aerodynamics=True, backend="fast", wind=None):
-        if backend not in BACKENDS:
-            raise ModelInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if not isinstance(backend, str) or backend not in BACKENDS:
+            raise ModelInputError(f"backend must be one of {BACKENDS}, got {backend!r}"[:160])
         self.backend = backend
         # The constants come from the plant description that the compiled kernels use too.
         n = check_links(n_links)
+        if n > MAX_LINKS:
+            raise ModelInputError(f"n_links must be in 2..{MAX_LINKS}, got {n_links!r}"[:160])
+        if not isinstance(aerodynamics, (bool, np.bool_)):
+            raise ModelInputError(f"aerodynamics must be true or false, got "
+                                  f"{type(aerodynamics).__name__}")
         if params is None:
             params = Parameters()
         self._plant = plant = describe(n, params, aerodynamics)

@@ -9,6 +9,33 @@ import numpy as np
 
 from .errors import ModelInputError
 
+#: Largest undulation frequency of a gait, Hz (the paper's are 0..2.5 Hz; above this the
+#: accelerations A (2 pi f)^2 and the step sizes they need are beyond any glide).
+MAX_FREQUENCY_HZ = 100.0
+#: Largest wave amplitude A, rad (the paper's pi/2; beyond pi the shape angles wrap around).
+MAX_AMPLITUDE_RAD = float(np.pi)
+
+
+def check_number(value, name, lo, hi, unit):
+    """``value`` as a float if it is a real number within lo..hi, else ModelInputError naming
+    ``name``, the range and the value (quoted at most ~60 characters)."""
+    ok = not isinstance(value, (bool, np.bool_)) and (
+        isinstance(value, (int, float, np.integer, np.floating)) or
+        (isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf"))
+    if ok:
+        try:
+            v = float(value)
+        except (OverflowError, ValueError):
+            ok = False
+        else:
+            ok = np.isfinite(v) and lo <= v <= hi
+    if not ok:
+        shown = repr(value)
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise ModelInputError(f"{name} must be a finite number in {lo:g}..{hi:g} {unit}, got "
+                              f"{shown}")
+    return v
+
 
 class TravellingWaveGait:
     """The paper's travelling wave, equation (7), one wavelength over the body:
@@ -23,21 +50,30 @@ class TravellingWaveGait:
     Parameters
     ----------
     n_links : int
+        2..chain.MAX_LINKS (1000).
     frequency_hz : float
-        Undulation frequency f (Omega_u = 2 pi f), Hz.
+        Undulation frequency f (Omega_u = 2 pi f), Hz, 0..MAX_FREQUENCY_HZ (100).
     amplitude_rad : float
-        A, rad (pi/2 in the paper).
+        A, rad (pi/2 in the paper), 0..MAX_AMPLITUDE_RAD (pi).
     link1_in_wave : bool
     """
 
     def __init__(self, n_links, frequency_hz=1.6, amplitude_rad=np.pi / 2,
                  link1_in_wave=False):
+        from .chain import MAX_LINKS
+
         if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)) \
                 or n_links < 2:
-            raise ModelInputError(f"n_links must be an integer >= 2, got {n_links!r}")
-        for name, value in (("frequency_hz", frequency_hz), ("amplitude_rad", amplitude_rad)):
-            if not np.isfinite(value) or value < 0:
-                raise ModelInputError(f"{name} must be a finite number >= 0, got {value!r}")
+            raise ModelInputError(f"n_links must be an integer >= 2, got {n_links!r}"[:160])
+        if n_links > MAX_LINKS:
+            raise ModelInputError(f"n_links must be in 2..{MAX_LINKS}, got {n_links!r}"[:160])
+        for name, value, hi, unit in (("frequency_hz", frequency_hz, MAX_FREQUENCY_HZ, "Hz"),
+                                      ("amplitude_rad", amplitude_rad, MAX_AMPLITUDE_RAD,
+                                       "rad")):
+            check_number(value, name, 0.0, hi, unit)
+        if not isinstance(link1_in_wave, (bool, np.bool_)):
+            raise ModelInputError(f"link1_in_wave must be true or false, got "
+                                  f"{type(link1_in_wave).__name__}")
         self.n_links = int(n_links)
         self.frequency_hz = float(frequency_hz)
         self.amplitude_rad = float(amplitude_rad)

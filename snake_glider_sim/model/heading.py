@@ -755,13 +755,22 @@ def simulate_zoh(model, x0, t_final, controller, control_dt=0.01, n_sub=10,
     controller is given the state relative to the air, as simulate does by default) or
     "inertial"; the same in still air.
     """
-    if feedback not in ("air", "inertial"):
-        raise ModelInputError(f"feedback must be 'air' or 'inertial', got {feedback!r}")
+    from .simulate import MAX_T_FINAL_S, _check_law, _check_samples
+
+    if not isinstance(feedback, str) or feedback not in ("air", "inertial"):
+        raise ModelInputError(f"feedback must be 'air' or 'inertial', got {feedback!r}"[:160])
+    if controller is None:
+        raise ModelInputError("simulate_zoh: controller must be callable, got None")
+    _check_law(model, controller, None, "simulate_zoh")
     air = feedback == "air" and not model.wind.is_still
     t_final = _check_positive(t_final, "t_final", "s")
+    if t_final > MAX_T_FINAL_S:
+        raise ModelInputError(f"t_final must be at most {MAX_T_FINAL_S:g} s, got {t_final!r}")
     control_dt = _check_positive(control_dt, "control_dt", "s")
-    if not (isinstance(n_sub, (int, np.integer)) and n_sub >= 1):
-        raise ModelInputError(f"n_sub must be an integer >= 1, got {n_sub!r}")
+    _check_samples(t_final, control_dt, model.state_size, "control_dt")
+    if isinstance(n_sub, bool) or not (isinstance(n_sub, (int, np.integer)) and
+                                       1 <= n_sub <= 100000):
+        raise ModelInputError(f"n_sub must be an integer in 1..100000, got {n_sub!r}"[:160])
     x = model.check_state(x0, "x0").copy()
     limit = math.radians(_check_positive(divergence_deg, "divergence_deg", "deg"))
     steps = int(round(t_final / control_dt))

@@ -18,6 +18,7 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .errors import ModelInputError
+from .gait import check_number
 
 #: Bryson's rule: expected deviation of each reduced-state group (rad, m/s, rad/s).
 BRYSON_MAX_DEVIATION = {
@@ -35,6 +36,16 @@ DEFAULT_UNDULATION_FREQUENCY_HZ = 1.4
 #: amplitude of 1, N m. The paper does not print its maximum amplitude; this one is chosen so
 #: that full amplitude is of the order of the LQR torques at phi_i = 30, psi_i = 40 deg.
 DEFAULT_MAX_UNDULATION_EFFORT = 0.0005
+#: Largest normalised torque-undulation amplitude (1 gives ``max_effort``; the paper's grids
+#: go to 1). Beyond it the torques are far outside any joint's reach.
+MAX_UNDULATION_AMPLITUDE = 100.0
+#: Largest magnitude of an entry of the LQR weights Q and R (Bryson's rule gives ~4e6 for R).
+MAX_WEIGHT = 1e100
+#: Largest torque-undulation frequency, Hz (the paper's: 1.0..2.2 Hz).
+MAX_UNDULATION_FREQUENCY_HZ = 100.0
+#: Largest ``max_effort`` (RMS joint torque of amplitude 1), N m (the simulator's |torque|
+#: limit is at most 100 N m too).
+MAX_UNDULATION_EFFORT_NM = 100.0
 
 
 def reduced_state_names(model):
@@ -141,15 +152,23 @@ def control_effort(torque_amplitudes, n_links):
     return float(np.sqrt(np.sum(tau ** 2) / n_links))
 
 
+def _check_amplitude(amplitude):
+    try:
+        bad = not (np.isfinite(amplitude) and 0 <= amplitude <= MAX_UNDULATION_AMPLITUDE)
+    except (TypeError, ValueError):
+        bad = True
+    if bad or isinstance(amplitude, (bool, np.bool_)):
+        check_number(amplitude, "undulation amplitude", 0.0, MAX_UNDULATION_AMPLITUDE,
+                     "(normalised, 1 = max_effort)")
+
+
 def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
     """alpha_u for a normalised amplitude (appendix): effort(alpha_u h) = amplitude * max_effort.
 
     The normalisation makes a given ``amplitude`` cost the same control effort for any n, so
     n = 3 and n = 4 can be compared (figure 4).
     """
-    if not np.isfinite(amplitude) or amplitude < 0:
-        raise ModelInputError(f"undulation amplitude must be a finite number >= 0, "
-                              f"got {amplitude}")
+    _check_amplitude(amplitude)
     if amplitude == 0.0:
         return 0.0
     effort_h = control_effort(h, n_links)
@@ -159,21 +178,53 @@ def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EF
     return amplitude * max_effort / effort_h
 
 
+def _check_model(model, what="model"):
+    from .chain import ChainModel
+
+    if not isinstance(model, ChainModel):
+        raise ModelInputError(f"{what} must be a ChainModel, got {type(model).__name__}")
+
+
+def _check_fixed_point(model, fixed_point):
+    """A fixed point of this model: ``state`` (state_size) and ``torque`` (n-1), finite."""
+    try:
+        x = np.asarray(fixed_point.state, dtype=float)
+        tau = np.asarray(fixed_point.torque, dtype=float)
+    except (AttributeError, TypeError, ValueError):
+        raise ModelInputError(f"fixed_point must be a FixedPoint (state and torque), got "
+                              f"{type(fixed_point).__name__}") from None
+    if x.shape != (model.state_size,) or tau.shape != (model.n_joints,):
+        raise ModelInputError(f"fixed_point has a state of shape {x.shape} and a torque of "
+                              f"shape {tau.shape}: not a fixed point of this model "
+                              f"(n_links={model.n}: {model.state_size} and {model.n_joints})")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(tau))):
+        raise ModelInputError("fixed_point contains NaN or infinite values")
+
+
+def _matrix(value, name):
+    try:
+        return np.atleast_2d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError, OverflowError):
+        raise ModelInputError(f"{name} must be a numeric matrix") from None
+
+
 @one_blas_thread
 def _design(model, fixed_point, Q, R):
     # (scipy's CARE directly: what python-control's lqr does here, bit for bit, without its
     # 0.7 s import of matplotlib at a controller node's start-up)
     from scipy.linalg import solve_continuous_are
 
+    _check_model(model)
     if model.n < 3:
         raise ModelInputError(f"LQR needs n_links >= 3 (two joint torques to control roll "
                               f"and pitch, section 2.3); got n_links={model.n}")
     if fixed_point is None:
         fixed_point = model.fixed_point()
+    _check_fixed_point(model, fixed_point)
     A, B = linearize(model, fixed_point)
     Qd, Rd = default_weights(model)
-    Q = Qd if Q is None else np.atleast_2d(np.asarray(Q, dtype=float))
-    R = Rd if R is None else np.atleast_2d(np.asarray(R, dtype=float))
+    Q = Qd if Q is None else _matrix(Q, "Q")
+    R = Rd if R is None else _matrix(R, "R")
     nr, nj = A.shape[0], B.shape[1]
     if Q.shape != (nr, nr):
         raise ModelInputError(f"Q must be {nr} x {nr} for n_links={model.n} (reduced state "
@@ -182,9 +233,21 @@ def _design(model, fixed_point, Q, R):
         raise ModelInputError(f"R must be {nj} x {nj} for n_links={model.n}, got {R.shape}")
     if not (np.all(np.isfinite(Q)) and np.all(np.isfinite(R))):
         raise ModelInputError("Q and R must be finite")
+    for name, M in (("Q", Q), ("R", R)):
+        if np.abs(M).max() > MAX_WEIGHT:
+            raise ModelInputError(f"{name}: entries must be at most {MAX_WEIGHT:g} in magnitude")
+        if not np.allclose(M, M.T, rtol=1e-9, atol=0.0):
+            raise ModelInputError(f"{name} must be symmetric")
     # K = R^-1 B^T P with P the stabilising solution of A^T P + P A - P B R^-1 B^T P + Q = 0.
-    P = solve_continuous_are(A, B, Q, R)
-    K = np.linalg.solve(R, B.T @ P)
+    try:
+        P = solve_continuous_are(A, B, Q, R)
+        K = np.linalg.solve(R, B.T @ P)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ModelInputError(f"the LQR design failed for these Q and R (Q must be symmetric "
+                              f"positive semi-definite, R positive definite): "
+                              f"{' '.join(str(exc).split())[:100]}") from None
+    if not np.all(np.isfinite(K)):
+        raise ModelInputError("the LQR design gave a non-finite gain for these Q and R")
     return fixed_point, np.asarray(K), A, B, Q, R
 
 
@@ -208,12 +271,15 @@ def torque_undulation_controller(model, fixed_point=None, amplitude=0.5,
     """LQR plus torque undulation (equation 6).
 
     ``amplitude`` is normalised (appendix): 1 gives the control effort ``max_effort`` (N m,
-    RMS over joints, equation A.3) for any n. ``frequency_hz`` is Omega_u / 2 pi.
+    RMS over joints, equation A.3) for any n; 0..MAX_UNDULATION_AMPLITUDE (100).
+    ``frequency_hz`` is Omega_u / 2 pi, 0..MAX_UNDULATION_FREQUENCY_HZ (100 Hz);
+    ``max_effort`` in (0, 100] N m.
     """
-    if not np.isfinite(frequency_hz) or frequency_hz < 0:
-        raise ModelInputError(f"frequency_hz must be a finite number >= 0, got {frequency_hz}")
-    if not np.isfinite(max_effort) or max_effort <= 0:
+    check_number(frequency_hz, "frequency_hz", 0.0, MAX_UNDULATION_FREQUENCY_HZ, "Hz")
+    check_number(max_effort, "max_effort", 0.0, MAX_UNDULATION_EFFORT_NM, "N m")
+    if not max_effort > 0:
         raise ModelInputError(f"max_effort must be a positive number (N m), got {max_effort}")
+    _check_amplitude(amplitude)  # (before the design)
     fp, K, A, B, Q, R = _design(model, fixed_point, Q, R)
     return LQRController(model, fp, K, A, B, Q, R, amplitude=amplitude,
                          frequency_hz=frequency_hz, max_effort=max_effort)

@@ -31,6 +31,13 @@ from .wind import stack_arrays
 DIVERGENCE_ANGLE_DEG = 80.0
 #: Default horizon of the paper's simulations, s.
 DEFAULT_HORIZON_S = 15.0
+#: Longest horizon simulate, simulate_batch and heading.simulate_zoh accept, s (the paper's
+#: runs are 15 s; a stable glide of this length is already ~10^7 integrator steps).
+MAX_T_FINAL_S = 1.0e5
+#: Most output samples of one simulate run (t_final / output_dt + 1): memory of x and tau.
+MAX_SAMPLES = 10_000_000
+#: Most numbers in simulate_batch's samples (B x k x state_size float64: 800 MB).
+MAX_SAMPLE_VALUES = 100_000_000
 
 
 @dataclass
@@ -69,8 +76,28 @@ INTEGRATORS = ("auto", "compiled", "scipy")
 FEEDBACKS = ("air", "inertial")
 
 
+def _check_method(method, max_step):
+    """solve_ivp's ``method`` (a name of scipy's or an OdeSolver class) and ``max_step`` (> 0,
+    inf allowed)."""
+    from scipy.integrate import OdeSolver
+    from scipy.integrate._ivp.ivp import METHODS
+
+    if not (isinstance(method, str) and method in METHODS) and not (
+            isinstance(method, type) and issubclass(method, OdeSolver)):
+        raise ModelInputError(f"method must be one of {tuple(METHODS)} or an OdeSolver class, "
+                              f"got {method!r}"[:200])
+    try:
+        ok = not isinstance(max_step, (bool, np.bool_, str)) and bool(max_step > 0) \
+            and not np.isnan(max_step)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ModelInputError(f"max_step must be a positive number (s) or inf, got "
+                              f"{max_step!r}"[:160])
+
+
 def _check_feedback(feedback):
-    if feedback not in FEEDBACKS:
+    if not isinstance(feedback, str) or feedback not in FEEDBACKS:
         raise ModelInputError(f"feedback must be one of {FEEDBACKS}, got {feedback!r}")
 
 
@@ -83,11 +110,44 @@ def _check_run(t_final, output_dt, rtol, atol, divergence_deg):
     for name, value in (("t_final", t_final), ("output_dt", output_dt), ("rtol", rtol),
                         ("atol", atol), ("divergence_deg", divergence_deg)):
         try:
-            ok = np.isfinite(value) and value > 0
-        except TypeError:
+            ok = not isinstance(value, (bool, np.bool_, str)) and bool(np.isfinite(value)) \
+                and bool(value > 0)
+        except (TypeError, ValueError):
             ok = False
         if not ok:
-            raise ModelInputError(f"{name} must be a positive number, got {value!r}")
+            shown = repr(value)
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
+            raise ModelInputError(f"{name} must be a positive number, got {shown}")
+    if t_final > MAX_T_FINAL_S:
+        raise ModelInputError(f"t_final must be at most {MAX_T_FINAL_S:g} s, got {t_final!r}")
+
+
+def _check_samples(t_final, output_dt, per_sample=1, what="output_dt"):
+    """The number of output samples t_final / output_dt (+1) is bounded (before allocating)."""
+    count = float(t_final) / float(output_dt) + 1.0
+    if count > MAX_SAMPLES or count * per_sample > MAX_SAMPLE_VALUES:
+        raise ModelInputError(f"{what}: t_final / output_dt = {count:.3g} samples (x "
+                              f"{per_sample} numbers each), more than the limit of "
+                              f"{MAX_SAMPLES} samples and {MAX_SAMPLE_VALUES} numbers; use a "
+                              "larger output_dt")
+
+
+def _check_law(model, controller, gait, caller):
+    """The model is a ChainModel; controller and gait are callables built for its n."""
+    from .lqr import _check_model
+
+    _check_model(model)
+    for name, law in (("controller", controller), ("gait", gait)):
+        if law is None:
+            continue
+        if not callable(law):
+            raise ModelInputError(f"{caller}: {name} must be callable, got "
+                                  f"{type(law).__name__}")
+        other = getattr(law, "model", None)
+        n = getattr(other, "n", getattr(law, "n_links", None))
+        if isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n != model.n:
+            raise ModelInputError(f"{caller}: the {name} was built for n_links={n}, the model "
+                                  f"has n_links={model.n}")
 
 
 def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=None,
@@ -102,7 +162,13 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
     """
     from .fast import passive_control
     from .gait import TravellingWaveGait
-    from .lqr import LQRController, undulation_alpha
+    from .gait import MAX_FREQUENCY_HZ
+    from .lqr import (MAX_UNDULATION_AMPLITUDE, MAX_UNDULATION_FREQUENCY_HZ, LQRController,
+                      undulation_alpha)
+
+    limits = {"amplitude": MAX_UNDULATION_AMPLITUDE,
+              "frequency_hz": MAX_FREQUENCY_HZ if gait is not None else
+              MAX_UNDULATION_FREQUENCY_HZ}
 
     def per_trajectory(value, default, name):
         try:
@@ -116,6 +182,9 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
                                   f"state ({batch_size}), got shape {arr.shape}")
         if not np.all(np.isfinite(arr)) or np.any(arr < 0):
             raise ModelInputError(f"{name} must be finite and >= 0, got {arr[~(arr >= 0)][:3]}")
+        if np.any(arr > limits[name]):
+            raise ModelInputError(f"{name} must be at most {limits[name]:g}, got "
+                                  f"{arr[arr > limits[name]][:3]}")
         return np.ascontiguousarray(arr)
 
     _check_feedback(feedback)
@@ -207,6 +276,7 @@ def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=N
 
     if controller is not None and gait is not None:
         raise ModelInputError("simulate_batch: give either a controller or a gait, not both")
+    _check_law(model, controller, gait, "simulate_batch")
     _check_run(t_final, 1.0 if output_dt is None else output_dt, rtol, atol, divergence_deg)
     try:
         X0 = np.array(x0, dtype=float, ndmin=2)
@@ -218,6 +288,8 @@ def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=N
     if not np.all(np.isfinite(X0)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(X0), axis=1))[0])
         raise ModelInputError(f"initial state {bad} contains NaN or infinite values")
+    if output_dt is not None:
+        _check_samples(t_final, output_dt, X0.shape[0] * model.state_size)
     ctl = compiled_control(model, controller, gait, X0.shape[0], amplitude, frequency_hz,
                            winds, feedback)
     if ctl is None:
@@ -287,10 +359,14 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
     if controller is not None and gait is not None:
         raise ModelInputError("simulate: give either a controller (torque mode) or a gait "
                               "(prescribed shape), not both")
-    if integrator not in INTEGRATORS:
-        raise ModelInputError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    if not isinstance(integrator, str) or integrator not in INTEGRATORS:
+        raise ModelInputError(f"integrator must be one of {INTEGRATORS}, got "
+                              f"{integrator!r}"[:160])
+    _check_law(model, controller, gait, "simulate")
     _check_run(t_final, output_dt, rtol, atol, divergence_deg)
+    _check_samples(t_final, output_dt, model.state_size)
     _check_feedback(feedback)
+    _check_method(method, max_step)
     x0 = model.check_state(x0, "initial state").copy()
     s = model.slices
     wind = None if model.wind.is_still else model.wind

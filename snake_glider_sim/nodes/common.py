@@ -660,3 +660,123 @@ class CommandEncoder:
         for at, values in zip(self._offsets, arrays):
             np.frombuffer(buf, "<f8", count=self._nj, offset=at)[:] = values
         return bytes(buf)
+
+
+# ---------------------------------------------------------------------------- parameter rules
+# The controller nodes' parameters (snake_glider_control.controllers), by the same rules as
+# the simulator's (nodes.sim.Spec / check_value): one table per node checks start-up values,
+# params files and set_parameters alike.
+from dataclasses import dataclass as _dataclass  # noqa: E402
+
+
+@_dataclass(frozen=True)
+class ParameterRule:
+    """One node parameter: its default, meaning, allowed values and what a change at run
+    time does.
+
+    The type is the default's (bool, int or float: an int is not taken for a float, as
+    rclpy does not either; str). Numbers must be finite and lie in lo..hi when given
+    (``zero``: exactly 0 is allowed too, with this meaning, e.g. "from the state"); strings
+    in ``choices`` when given. ``runtime``: None = a change through set_parameters is applied
+    at once (the node rebuilds what depends on it); a string = the change is refused with
+    this reason."""
+
+    default: object
+    description: str
+    lo: float = None
+    hi: float = None
+    unit: str = ""
+    zero: str = ""
+    choices: tuple = ()
+    runtime: str = None
+
+
+#: Longest string parameter value of a rule (characters).
+MAX_RULE_STRING = 4096
+
+
+def _shown(value):
+    """repr of a value for an error message, cut short (a parameter may be megabytes)."""
+    r = repr(value)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+def check_rule(rules, name, value, what="parameter"):
+    """``value`` (as its rule's type) if ``rules[name]`` allows it, else ModelInputError
+    naming ``what name``, the allowed range and the value (one line)."""
+    import math
+
+    from snake_glider_sim.model import ModelInputError
+
+    rule = rules[name]
+    d = rule.default
+    unit = f" {rule.unit}" if rule.unit else ""
+    if isinstance(d, bool):
+        if not isinstance(value, bool):
+            raise ModelInputError(f"{what} {name} must be true or false, got {_shown(value)}")
+        return value
+    if isinstance(d, (int, float)):
+        integer = isinstance(d, int)
+        kind = "an integer" if integer else "a number"
+        if rule.lo is not None:
+            rng = f"{rule.lo:g}..{rule.hi:g}{unit}"
+            rng = f"0 ({rule.zero}) or {kind} in {rng}" if rule.zero else f"{kind} in {rng}"
+        else:
+            rng = kind + unit
+        if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+            raise ModelInputError(f"{what} {name} must be {rng}, got {_shown(value)}")
+        if rule.lo is not None:
+            ok = math.isfinite(value) and (rule.lo <= value <= rule.hi or
+                                           (bool(rule.zero) and value == 0))
+            if not ok:
+                raise ModelInputError(f"{what} {name} must be {rng}, got {_shown(value)}")
+        return value
+    if not isinstance(value, str):
+        raise ModelInputError(f"{what} {name} must be a string, got {_shown(value)}")
+    if rule.choices and value not in rule.choices:
+        raise ModelInputError(f"{what} {name} must be one of {rule.choices}, got "
+                              f"{_shown(value)}")
+    if len(value) > MAX_RULE_STRING or "\0" in value:
+        raise ModelInputError(f"{what} {name} must be a string of at most {MAX_RULE_STRING} "
+                              "characters without NUL")
+    return value
+
+
+def declare_rules(node, rules):
+    """Declare every parameter of ``rules`` on ``node`` (with its description) and return
+    their start-up values, each checked by check_rule (ModelInputError: run_node prints it as
+    one line and exits 2). Declared with dynamic typing: the type is the rule's to check
+    (an integer where a number is expected is taken; any other type is refused by the rule,
+    naming the parameter and its range), at start-up and at run time alike."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    for name, rule in rules.items():
+        if not node.has_parameter(name):
+            node.declare_parameter(name, rule.default,
+                                   ParameterDescriptor(description=rule.description,
+                                                       dynamic_typing=True))
+    return {name: check_rule(rules, name, node.get_parameter(name).value) for name in rules}
+
+
+def changes_by_rules(rules, current, params):
+    """The changes a set_parameters request asks of a node with these rules: ``(changed,
+    reason)``, ``changed`` a dict name -> checked new value (only those that differ from
+    ``current``), ``reason`` None or why the whole request is refused (a value outside its
+    rule, or a parameter that cannot change at run time). Parameters not in ``rules`` (those
+    rclpy declares itself) are left to rclpy."""
+    from snake_glider_sim.model import ModelInputError
+
+    changed = {}
+    for p in params:
+        if p.name not in rules:
+            continue
+        try:
+            value = check_rule(rules, p.name, p.value)
+        except ModelInputError as exc:
+            return {}, str(exc)
+        if value == current[p.name] and type(value) is type(current[p.name]):
+            continue
+        if rules[p.name].runtime is not None:
+            return {}, rules[p.name].runtime
+        changed[p.name] = value
+    return changed, None
