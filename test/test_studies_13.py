@@ -115,7 +115,7 @@ def test_run_metrics_of_a_synthetic_turn():
     (["yaw-rate", "--quick", "--amplitudes", "0", "1", "0.5"], "amplitudes > 0"),
     (["yaw-rate", "--quick", "--fit-from", "20"], "--fit-from must be in"),
     (["heading", "--quick", "--goals-deg", "0"], "goal changes must be non-zero"),
-    (["heading", "--quick", "--basin-t-final", "-1"], "--basin-t-final must be positive"),
+    (["heading", "--quick", "--basin-t-final", "-1"], "--basin-t-final must be in (0, 100000] s"),
     (["heading", "--quick", "--n", "2"], "need n >= 3"),
 ])
 def test_bad_options_one_line_error(tmp_path, capsys, argv, message):
