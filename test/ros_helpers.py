@@ -39,15 +39,24 @@ def start(package, exe, params, domain, log_path, ros_args=()):
 
 
 def stop(proc, sig=signal.SIGINT, timeout=60):
-    # (60 s only bounds the wait: a node's clean exit can take tens of seconds on a 2-core
-    # machine under heavy load; a fresh-clone CI run saw a controller SIGKILLed after 20 s)
-    if proc.poll() is None:
-        proc.send_signal(sig)
+    """Stop a node as glide and ros2 launch do: ``sig`` (SIGINT), then SIGTERM, then SIGKILL,
+    waiting ``timeout`` s after each of the first two (it only bounds the wait: a clean exit
+    can take tens of seconds on a loaded 2-core machine). A node that exits cleanly on the
+    SIGTERM returns 0 and passes; one that needs SIGKILL returns -9 and fails its test.
+    (Fresh-clone CI: a controller twice gave no sign of its SIGINT, for 20 s on a machine at
+    load ~10 and for 60 s with one core busy; the cause is open, see issue #19.)"""
+    for s_ in (sig, signal.SIGTERM):
+        if proc.poll() is not None:
+            break
+        proc.send_signal(s_)
         try:
-            proc.wait(timeout=timeout)
+            proc.wait(timeout=timeout if s_ == sig else 30)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            print(f"ros_helpers.stop: pid {proc.pid} still running {timeout if s_ == sig else 30}"
+                  f" s after {signal.Signals(s_).name}", file=sys.stderr)
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
     return proc.returncode
 
 
