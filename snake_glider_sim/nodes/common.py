@@ -6,7 +6,9 @@ in snake_glider_sim.model.
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 
 import numpy as np
 
@@ -166,13 +168,38 @@ def state_from_msg(model, msg):
         theta=msg.shape_angle, theta_dot=msg.shape_rate)
 
 
-def spin_until_shutdown(node):
-    """Spin; on Ctrl-C or SIGTERM destroy the node and shut down cleanly (exit code 0)."""
+class SigintPolicy:
+    """Python's SIGINT handler of a node process (installed by run_node before rclpy.init,
+    so that rclpy's own handler, which shuts the context down, runs first and chains here).
+
+    Before spinning (start-up, which may compile kernels for tens of seconds) Ctrl-C raises
+    KeyboardInterrupt as usual. While spinning it does not: the shut-down context already ends
+    the spin at a clean point between callbacks (ExternalShutdownException), whereas a
+    KeyboardInterrupt raised as well lands wherever the main thread is, inside a callback or
+    the executor's bookkeeping: a state published but neither logged nor counted (seen: a
+    live Rerun log one row longer than the count), a bag message half written. A second
+    Ctrl-C while spinning raises, for a callback that does not return."""
+
+    def __init__(self):
+        self.spinning = False
+        self.received = 0
+
+    def __call__(self, signum, frame):
+        self.received += 1
+        if not self.spinning or self.received > 1:
+            raise KeyboardInterrupt
+
+
+def spin_until_shutdown(node, sigint=None):
+    """Spin; on Ctrl-C or SIGTERM destroy the node and shut down cleanly (exit code 0).
+    ``sigint``: the process's SigintPolicy, told when spinning starts."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.impl.implementation_singleton import rclpy_implementation
 
     try:
+        if sigint is not None:
+            sigint.spinning = True
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -382,6 +409,10 @@ def run_node(node_factory, argv=None):
 
     args = argv if argv is not None else sys.argv
     problem = environment_error() or _params_file_error(args)
+    sigint = None
+    if problem is None and threading.current_thread() is threading.main_thread():
+        sigint = SigintPolicy()
+        signal.signal(signal.SIGINT, sigint)
     if problem is None:
         try:
             rclpy.init(args=args)
@@ -399,8 +430,13 @@ def run_node(node_factory, argv=None):
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
+    except KeyboardInterrupt:
+        # Ctrl-C during start-up (e.g. while the kernels compile): stop, no traceback.
+        print("interrupted during start-up", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 130
     guard_sim_time(node)
-    spin_until_shutdown(node)
+    spin_until_shutdown(node, sigint)
     return 0
 
 

@@ -1,0 +1,116 @@
+"""How a node process (common.run_node) ends on Ctrl-C, over real rclpy processes.
+
+A SIGINT while spinning ends the spin between callbacks: a callback that is running when it
+arrives finishes (before: Python's KeyboardInterrupt landed inside it; in fresh-clone CI a
+simulator published a state and logged it to its live Rerun recording, but was stopped
+before counting it: 911 rows against 910 published). A second SIGINT interrupts a callback
+that does not return; a SIGINT during start-up stops the process with one line, exit 130."""
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from ros_helpers import REPO, new_domain, ros_env
+
+pytestmark = pytest.mark.ros
+
+# A node whose timer callback takes CALLBACK_S of pure Python (where a KeyboardInterrupt can
+# land between any two bytecodes), printing when it begins and ends.
+NODE = textwrap.dedent("""
+    import sys, time
+    from rclpy.node import Node
+    from snake_glider_sim.nodes import common
+
+    CALLBACK_S = float(sys.argv[1])   # < 0: a callback that never returns
+    START_S = float(sys.argv[2])      # time spent building the node
+
+    class Busy(Node):
+        def __init__(self):
+            print("building", flush=True)
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < START_S:
+                pass
+            super().__init__("busy")
+            self.create_timer(0.01, self.tick)
+            print("spinning", flush=True)
+
+        def tick(self):
+            print("begin", flush=True)
+            t0 = time.monotonic()
+            while CALLBACK_S < 0 or time.monotonic() - t0 < CALLBACK_S:
+                pass
+            print("end", flush=True)
+
+        def close(self):
+            print("closed", flush=True)
+
+    raise SystemExit(common.run_node(Busy, sys.argv[:1]))
+""")
+
+
+def _start(callback_s, start_s=0.0):
+    return subprocess.Popen([sys.executable, "-c", NODE, str(callback_s), str(start_s)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=ros_env(new_domain()), cwd=REPO)
+
+
+def _wait_for_line(proc, text, timeout=120):
+    deadline = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen.append(line.strip())
+        if line.strip() == text:
+            return seen
+    proc.kill()
+    raise AssertionError(f"no {text!r} from the node: {seen[-5:]}, {proc.stderr.read()[-800:]}")
+
+
+def _finish(proc, timeout=60):
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"node still running {timeout} s after SIGINT: {err[-800:]}")
+    return proc.returncode, out.split(), err
+
+
+def test_sigint_lets_the_running_callback_finish():
+    for _ in range(3):  # (a KeyboardInterrupt would land inside the 0.5 s callback each time)
+        proc = _start(0.5)
+        _wait_for_line(proc, "begin")
+        time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        rc, lines, err = _finish(proc)
+        assert rc == 0, err[-2000:]
+        assert "Traceback" not in err, err[-2000:]
+        assert lines[0] == "end" and lines[-1] == "closed", lines  # finished, then closed
+        assert lines.count("begin") == lines.count("end") - 1, lines  # (the first is read)
+
+
+def test_a_second_sigint_interrupts_a_callback_that_does_not_return():
+    proc = _start(-1.0)
+    _wait_for_line(proc, "begin")
+    proc.send_signal(signal.SIGINT)
+    time.sleep(1.0)
+    assert proc.poll() is None  # the first waits for the callback
+    proc.send_signal(signal.SIGINT)
+    rc, lines, err = _finish(proc, timeout=30)
+    assert rc == 0 and lines[-1] == "closed", (rc, lines, err[-2000:])
+    assert "Traceback" not in err, err[-2000:]
+
+
+def test_sigint_during_start_up_stops_with_one_line():
+    proc = _start(0.0, start_s=60.0)
+    _wait_for_line(proc, "building")  # (rclpy initialised, the node being built)
+    proc.send_signal(signal.SIGINT)
+    rc, lines, err = _finish(proc, timeout=30)
+    assert rc == 130, (rc, err[-2000:])
+    assert err.strip().splitlines() == ["interrupted during start-up"], err[-2000:]
+    assert "spinning" not in lines
