@@ -18,7 +18,9 @@ export PIP_DISABLE_PIP_VERSION_CHECK := 1
 
 setup: $(STAMP)
 
-MSG_FILES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv) msg_defs/CMakeLists.txt msg_defs/package.xml
+MSG_FILES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv msg_defs/tf2_msgs/msg/*.msg) \
+  msg_defs/CMakeLists.txt msg_defs/package.xml msg_defs/wheel_python_fix.cmake \
+  msg_defs/tf2_msgs/CMakeLists.txt msg_defs/tf2_msgs/package.xml
 MSG_STAMP := $(VENV)/.msgs-stamp
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP) snake_glider_sim/model/fast.py snake_glider_sim/model/plant.py
@@ -34,15 +36,18 @@ $(VENV)/.reqs-stamp: requirements.txt
 	$(PY) -m pip install -q -r requirements.txt
 	touch $@
 
-# The snake_glider_msgs interface package, built with CMake and installed into the venv
-# prefix (shared/ROS_ENV.md, route 1), so the wheels' bootstrapper finds it.
+# The interface packages, built with CMake and installed into the venv prefix (README,
+# "ROS 2 quickstart"), so the wheels' bootstrapper finds them: tf2_msgs (part of every ROS 2
+# distribution, but not among the PyPI wheels; a colcon workspace uses the underlay's) and
+# snake_glider_msgs.
 $(MSG_STAMP): $(VENV)/.reqs-stamp $(MSG_FILES)
-	rm -rf build/msgs && mkdir -p build/msgs
-	cd build/msgs && AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
-	  cmake $(CURDIR)/msg_defs -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
+	rm -rf build/msgs && set -e; for pkg in tf2_msgs:msg_defs/tf2_msgs snake_glider_msgs:msg_defs; do \
+	  mkdir -p build/msgs/$${pkg%%:*} && cd build/msgs/$${pkg%%:*} \
+	  && AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) \
+	  cmake $(CURDIR)/$${pkg#*:} -DCMAKE_INSTALL_PREFIX=$(CURDIR)/$(VENV) \
 	  -DPython3_EXECUTABLE=$(CURDIR)/$(PY) -DBUILD_TESTING=OFF > cmake.log \
 	  && $(MAKE) --no-print-directory -j2 install > make.log \
-	  || { tail -30 cmake.log make.log 2>/dev/null; exit 1; }
+	  || { tail -30 cmake.log make.log 2>/dev/null; exit 1; }; cd $(CURDIR); done
 	touch $@
 
 glide: setup

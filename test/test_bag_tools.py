@@ -139,20 +139,36 @@ def test_rerun_mcap_loader_resolves_every_type(bag, tmp_path):
     assert conv.returncode == 0, conv.stderr[-2000:]
     assert "cannot be resolved" not in conv.stderr, conv.stderr[-3000:]
     counts = _file_counts(bag_mcap(bag))
-    decoded, raw = {}, {}
+    decoded, raw, transforms = {}, {}, {}
     for chunk in rc.RrdReader(str(out)).store().stream():
         names = chunk.to_record_batch().schema.names
         path = str(chunk.entity_path)
         if "McapMessage:data" in names:  # the raw fallback: a type Rerun could not read
             raw[path] = raw.get(path, 0) + chunk.num_rows
-        elif any(n.endswith(":message") for n in names):
+        elif "Transform3D:translation" in names:  # TFMessage: one row per transform
+            transforms[path] = transforms.get(path, 0) + chunk.num_rows
+        elif any(n.endswith(":message") for n in names) or "TextDocument:text" in names:
             decoded[path] = decoded.get(path, 0) + chunk.num_rows
     assert not raw, raw
-    # Every topic of the file comes out decoded (JointState as Rerun's own scalars).
+    # Every topic of the file comes out decoded (JointState as Rerun's own scalars, TF as
+    # its own transforms between named frames, the URDF text as a text document).
     for topic, n in counts.items():
         if topic == "/joint_states":
             continue
+        if topic in ("/tf", "/tf_static"):
+            assert transforms.get(topic) == _transform_count(bag, topic), topic
+            continue
         assert decoded.get(topic) == n, (topic, decoded.get(topic), n)
+
+
+def _transform_count(bag, topic):
+    """Transforms in all TFMessages of ``topic``, counted by rosbags."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(bag)]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        return sum(len(reader.deserialize(raw, c.msgtype).transforms)
+                   for c, _, raw in reader.messages(conns))
 
 
 def test_foxglove_parsers_decode_every_message(bag):

@@ -89,12 +89,23 @@ DEFAULT_TOPICS = {
     "markers": "visualization_msgs/msg/MarkerArray",  # the markers node (3D for RViz, Foxglove)
     "heading_status": "snake_glider_msgs/msg/HeadingStatus",  # the heading controller
     "heading_goal": "std_msgs/msg/Float64",  # its goal, rad (when someone publishes one)
+    # the robot of ROS's conventions (sim parameter publish_tf; model.robot_description)
+    common.TF_TOPIC: "tf2_msgs/msg/TFMessage",
+    common.TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
+    common.ROBOT_DESCRIPTION_TOPIC: "std_msgs/msg/String",
+    common.ODOM_TOPIC: "nav_msgs/msg/Odometry",
 }
+#: Topics whose publishers latch (transient local): subscribed alike, so that what was
+#: published before the recorder started is in the bag (rosbag2 adapts its QoS the same way).
+LATCHED_TOPICS = (common.TF_STATIC_TOPIC, common.ROBOT_DESCRIPTION_TOPIC)
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"}
 #: The recorder's own subscription: reliable, deep enough for a burst of a lockstep run.
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS.depth,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: Batches of queued messages taken per wall second (see the module docstring).
 POLL_HZ = 50.0
 #: rosbag2's metadata format written here (Jazzy and Kilted write 9).
@@ -707,7 +718,8 @@ class RecordNode(Node):
             ch.is_clock = topic == common.CLOCK_TOPIC
             self.channels[topic] = ch
             self._subs.append((ch, self.create_subscription(
-                _import_type(ros_type), topic, lambda m: None, QOS, raw=True,
+                _import_type(ros_type), topic, lambda m: None,
+                LATCHED_QOS if topic in LATCHED_TOPICS else QOS, raw=True,
                 callback_group=polled)))
         self._reserved_for = None
         try:

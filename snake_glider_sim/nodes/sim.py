@@ -46,6 +46,7 @@ from snake_glider_msgs.srv import Reset, StartGust, Step  # noqa: E402
 from snake_glider_sim.model import (ChainModel, ModelInputError, Parameters,  # noqa: E402
                                     TravellingWaveGait, initial_state)
 from snake_glider_sim.model import fast  # noqa: E402
+from snake_glider_sim.model import robot_description as rd  # noqa: E402
 from snake_glider_sim.model.heading import heading as chain_heading  # noqa: E402
 from snake_glider_sim.model.wind import MAX_SPEED_M_S, Gust, Wind  # noqa: E402
 from snake_glider_sim.model.simulate import (DIVERGENCE_ANGLE_DEG,  # noqa: E402
@@ -175,6 +176,14 @@ PARAMETERS = {
                       "time since the last reset (they come back after a reset); lateral = "
                       "horizontal, 90 deg left of the initial state's heading; a change "
                       "replaces them at once (gusts of the start_gust service stay)"),
+    "publish_tf": Spec(True, "publish the chain as a robot: its frames on /tf and /tf_static "
+                             "(world -> base_link -> link_1..n), its URDF on robot_description "
+                             "and its odometry (nav_msgs/Odometry) on odom",
+                       runtime="publish_tf " + _RESTART),
+    "frame_prefix": Spec("", "prefix of the chain's frame names, e.g. 'r1/' (empty: the "
+                             "node's namespace and '/', nothing at the root namespace; "
+                             "'world' is never prefixed)",
+                         runtime="frame_prefix " + _RESTART),
     "publish_clock": Spec(True, "publish sim time on /clock; false for a second simulator on "
                                 "the same domain, which then relies on another sim's clock or "
                                 "none", runtime="publish_clock " + _RESTART),
@@ -239,6 +248,10 @@ def validate(cfg):
     # (the numbers of every gust; a lateral direction is resolved at the reset)
     common.check_gusts(common.parse_gusts(cfg["gusts"], "parameter gusts"), 0.0,
                        "parameter gusts")
+    prefix = cfg["frame_prefix"]
+    if len(prefix) > 200 or not all(c.isascii() and (c.isalnum() or c in "_/") for c in prefix):
+        raise ModelInputError(f"parameter frame_prefix must be at most 200 characters of "
+                              f"letters, digits, '_' and '/', got {_show(prefix)}")
     rtf = cfg["real_time_factor"]
     if rtf > 0:
         wall = period / rtf
@@ -279,6 +292,7 @@ class SimNode(Node):
         # One /clock per domain: a second simulator must not publish it (two clocks jump).
         self.clock_pub = (self.create_publisher(Clock, common.CLOCK_TOPIC, depth)
                           if self.cfg["publish_clock"] else None)
+        self._robot_publishers(depth)
         # Raw (serialized) commands: the size is checked before rclpy builds Python lists
         # of a possibly enormous message (see _on_raw_command). Depth COMMAND_DEPTH: a flood
         # of invalid commands must not push the controller's command out of the reader's
@@ -341,6 +355,60 @@ class SimNode(Node):
                                        self.x[s["theta_dot"]], zero, 1e-4, 1, 0.0, gusty)
             fast.prescribed_torque_wind(m._plant, self.x, zero, 0.0, gusty)
 
+    # ------------------------------------------------------------------ the robot (TF, URDF)
+    def _robot_publishers(self, depth):
+        """/tf, /tf_static, robot_description and odom (publish_tf), and the
+        robot_description parameter (model.robot_description has the frames)."""
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+
+        from rcl_interfaces.msg import ParameterDescriptor
+
+        self.robot_encoder = None
+        self._description = None
+        prefix = self.cfg["frame_prefix"]
+        self.frame_prefix = prefix or rd.frame_prefix_for_namespace(self.get_namespace())
+        self._setting_description = True  # (declaring it is a change the callback sees)
+        self.declare_parameter("robot_description", "", ParameterDescriptor(
+            description="URDF of the current chain (set by the simulator at start-up and at "
+                        "each reset; publish_tf)", read_only=False))
+        self._setting_description = False
+        self.tf_pub = self.tf_static_pub = self.description_pub = self.odom_pub = None
+        if not self.cfg["publish_tf"]:
+            return
+        from nav_msgs.msg import Odometry
+        from tf2_msgs.msg import TFMessage
+
+        # Latched (transient local, depth 1), as robot_state_publisher and tf2's static
+        # broadcaster do: a reader that starts later still gets them.
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.tf_pub = self.create_publisher(TFMessage, common.TF_TOPIC, depth)
+        self.tf_static_pub = self.create_publisher(TFMessage, common.TF_STATIC_TOPIC, latched)
+        self.description_pub = self.create_publisher(String, common.ROBOT_DESCRIPTION_TOPIC,
+                                                     latched)
+        self.odom_pub = self.create_publisher(Odometry, common.ODOM_TOPIC, depth)
+        self.tf_static_pub.publish(common.static_transforms_msg(0.0, self.frame_prefix))
+
+    def _describe_robot(self, model):
+        """A new chain: its encoder of frames and odometry, and (if the URDF changed) the
+        robot_description topic and parameter."""
+        if self.tf_pub is None:
+            return
+        from rclpy.parameter import Parameter
+        from std_msgs.msg import String
+
+        self.robot_encoder = common.RobotEncoder(model, self.encoder.layout, self.frame_prefix)
+        text = rd.urdf(model, self.frame_prefix)
+        if text != self._description:
+            self._description = text
+            self._setting_description = True
+            try:
+                self.set_parameters([Parameter("robot_description", value=text)])
+            finally:
+                self._setting_description = False
+            self.description_pub.publish(String(data=text))
+
     # ------------------------------------------------------------------ configuration
     def _open_rerun(self, path):
         # Checked first: rerun's own failure on a bad path is a traceback from another thread.
@@ -380,6 +448,10 @@ class SimNode(Node):
         for p in params:
             if p.name == "use_sim_time" and p.value is not False:
                 return SetParametersResult(successful=False, reason=USE_SIM_TIME_REASON)
+            if p.name == "robot_description" and not self._setting_description:
+                return SetParametersResult(successful=False, reason=(
+                    "robot_description is the simulator's description of its chain (set at "
+                    "each reset); change the chain with the reset service"))
             if p.name not in PARAMETERS:
                 continue  # (the other parameters rclpy declares: its business)
             runtime = PARAMETERS[p.name].runtime
@@ -476,6 +548,7 @@ class SimNode(Node):
         self.encoder = common.StateEncoder(model.n, model.joint_names)
         self._out = np.empty(self.encoder.size)
         self._wind_slot = self.encoder.layout["wind_velocity"]
+        self._describe_robot(model)
 
     def _parameter_gusts(self):
         """The gusts of the gusts parameter, resolved against the initial heading."""
@@ -819,6 +892,10 @@ class SimNode(Node):
         if self.clock_pub is not None:
             self.clock_pub.publish(clock)
         self.state_pub.publish(state)
+        if self.robot_encoder is not None:
+            tf, odom = self.robot_encoder.encode(self.t, values)
+            self.tf_pub.publish(tf)
+            self.odom_pub.publish(odom)
         if self._rerun is not None:
             from rclpy.serialization import deserialize_message
 
@@ -848,7 +925,8 @@ class SimNode(Node):
         from rclpy.duration import Duration
 
         deadline = time.monotonic() + FIRST_ACK_WAIT_S
-        for pub in (self.state_pub, self.clock_pub, self.joint_pub):
+        for pub in (self.state_pub, self.clock_pub, self.joint_pub, self.tf_pub,
+                    self.odom_pub):
             left = deadline - time.monotonic()
             if pub is not None and left > 0:
                 pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
