@@ -347,8 +347,9 @@ class HeadingNode(ControllerNode):
     Heading (model.heading): atan2(V_Y, V_X) of the centre-of-mass velocity, inertial frame,
     counter-clockwise seen from above. Goal: parameter ``goal_heading_deg`` (start-up and run
     time) and topic ``heading_goal`` (std_msgs/Float64, **radians**), both in the frame of
-    ``goal_frame``: ``absolute`` (the heading itself) or ``initial`` (relative to the heading
-    of the first state after the controller starts or the simulator resets: "turn by"). The
+    ``goal_frame``: ``initial`` (the default, as ``glide --goal-deg``: relative to the
+    heading of the first state after the controller starts or the simulator resets: "turn
+    by") or ``absolute`` (the heading itself). The
     last one received counts. Publishes ``heading_status`` (snake_glider_msgs/HeadingStatus,
     absolute angles, rad) with each command, stamped with the state's time.
     """
@@ -359,7 +360,7 @@ class HeadingNode(ControllerNode):
     MAX_GOAL_RAD = 1.0e6
     GOAL_TOPIC = "heading_goal"
     STATUS_TOPIC = "heading_status"
-    FRAMES = ("absolute", "initial")
+    FRAMES = ("initial", "absolute")
 
     @classmethod
     def rules(cls):
@@ -372,8 +373,9 @@ class HeadingNode(ControllerNode):
         return dict(super().rules(), **{
             "goal_heading_deg": common.ParameterRule(
                 0.0, "goal heading, deg, in the frame of goal_frame (applied at once)"),
-            "goal_frame": common.ParameterRule("absolute", "'absolute' or 'initial' (relative "
-                                               "to the first heading)", choices=cls.FRAMES,
+            "goal_frame": common.ParameterRule("initial", "'initial' (relative to the first "
+                                               "heading, as glide --goal-deg) or 'absolute'",
+                                               choices=cls.FRAMES,
                                                runtime=restart("goal_frame")),
             "law": common.ParameterRule("undulation", "heading law", choices=tuple(LAWS),
                                         runtime=restart("law")),
@@ -400,6 +402,11 @@ class HeadingNode(ControllerNode):
         self.status_pub = self.create_publisher(HeadingStatus, self.STATUS_TOPIC, 10)
         self.create_subscription(Float64, self.GOAL_TOPIC,
                                  common.guarded(self, self._on_goal), 10)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self._reported = (False, False)  # (long_way, blocked) last logged
+        self.diag_pub = self.create_publisher(DiagnosticArray, common.DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(1.0, common.guarded(self, self._publish_diagnostics))
         self.get_logger().info(
             f"heading: law {self.law_name}, goal {self._goal_deg:g} deg "
             f"({self.goal_frame}), goal topic '{self.GOAL_TOPIC}' (std_msgs/Float64, rad)")
@@ -502,7 +509,64 @@ class HeadingNode(ControllerNode):
         msg.heading_error = float(st.heading_error_rad)
         msg.amplitude = float(getattr(st, "amplitude", 0.0))
         msg.frequency_hz = float(getattr(st, "frequency_hz", 0.0))
+        msg.long_way = bool(st.long_way)
+        msg.blocked = bool(st.blocked)
         self.status_pub.publish(msg)
+        now = (msg.long_way, msg.blocked)
+        if now != self._reported:
+            self._reported = now
+            self._log_reach(st)
+
+    def _turn_words(self):
+        """The directions ('left', 'right') that law undulation has no input for."""
+        if self.law_name != "undulation":
+            return []
+        return [{1: "left", -1: "right"}[d] for d in (1, -1) if not self.law.turns.get(d)]
+
+    def _log_reach(self, st):
+        """A goal this chain cannot turn towards the short way, said once when it starts."""
+        err = math.degrees(st.heading_error_rad)
+        side = "left" if err > 0 else "right"
+        missing = " or ".join(self._turn_words()) or "that way"
+        if st.long_way:
+            self.get_logger().warning(
+                f"goal {math.degrees(st.goal_heading_rad):.1f} deg is {abs(err):.1f} deg to "
+                f"the {side}, but this chain has no input that turns it {missing}: turning "
+                f"{'left' if st.direction > 0 else 'right'} the long way round "
+                f"({360.0 - abs(err):.1f} deg)")
+        elif st.blocked:
+            self.get_logger().warning(
+                f"goal {math.degrees(st.goal_heading_rad):.1f} deg is {abs(err):.1f} deg to "
+                f"the {side}, but this chain has no input that turns it {missing} (the long "
+                f"way is taken only beyond {math.degrees(self.law.long_way_band_rad):g} deg): "
+                "holding the heading, goal not reached")
+
+    def _publish_diagnostics(self):
+        """1 Hz (wall): the heading law's state; WARN while the goal cannot be reached the
+        short way (HeadingStatus long_way / blocked)."""
+        if self.law is None:
+            return
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        st = self.law.status()
+        d = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: heading",
+                             hardware_id="snake_glider_control")
+        if st.blocked:
+            d.level, d.message = DiagnosticStatus.WARN, "goal not reachable: holding"
+        elif st.long_way:
+            d.level, d.message = DiagnosticStatus.WARN, "turning the long way round"
+        else:
+            d.level = DiagnosticStatus.OK
+            d.message = "turning" if st.turning else "holding"
+        values = {"law": self.law_name, "goal_frame": self.goal_frame,
+                  "heading_deg": f"{math.degrees(st.heading_rad):.2f}",
+                  "goal_heading_deg": f"{math.degrees(st.goal_heading_rad):.2f}",
+                  "heading_error_deg": f"{math.degrees(st.heading_error_rad):.2f}",
+                  "direction": st.direction, "long_way": st.long_way, "blocked": st.blocked,
+                  "cannot_turn": ",".join(self._turn_words()) or "none",
+                  "goals_refused": self.goals_refused}
+        d.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        self.diag_pub.publish(DiagnosticArray(status=[d]))
 
 
 def lqr_main(argv=None):

@@ -10,7 +10,7 @@ uint8 STATUS_FAILED=3       # the integrator failed: integration stopped
 
 std_msgs/Header header
 uint8 status
-uint64 step                          # integration steps since the last reset
+uint64 step                          # publish periods integrated since the last reset (1/rate_hz of sim time each, of step_dt RK4 steps)
 uint32 n_links
 string[] joint_names                 # joint_1 .. joint_{n-1}
 

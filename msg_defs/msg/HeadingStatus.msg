@@ -11,3 +11,5 @@ float64 goal_heading          # goal heading, rad, wrapped to [-pi, pi)
 float64 heading_error         # goal - heading, wrapped to [-pi, pi), rad
 float64 amplitude             # normalised torque-undulation amplitude applied now (0: off)
 float64 frequency_hz          # its frequency, Hz (0: off)
+bool long_way                 # the current turn goes the long way round: no input turns this chain the short way
+bool blocked                  # outside the hold band, but no input turns this chain towards the goal (held, not reached)

@@ -405,6 +405,11 @@ class HeadingStatus:
     amplitude, frequency_hz : the undulation input applied now (0 when off).
     predicted_final_error_rad : (law "undulation", while turning) the error predicted if the
         input stopped at the last zero of the sine (NaN otherwise).
+    long_way : (law "undulation") the current turn goes the long way round (more than half a
+        turn), because no input turns this chain the short way.
+    blocked : (law "undulation") the error is outside the on-heading band but no input turns
+        this chain towards the goal in time (the short way has none, and the long way is
+        taken only beyond long_way_band_rad): holding, the goal not reached.
     """
 
     turning: bool
@@ -415,6 +420,8 @@ class HeadingStatus:
     amplitude: float
     frequency_hz: float
     predicted_final_error_rad: float = float("nan")
+    long_way: bool = False
+    blocked: bool = False
 
 
 class HeadingController:
@@ -560,6 +567,7 @@ class HeadingController:
         self._e_prev = None       # predicted final error at the previous zero, rad
         self._t_off = -math.inf   # end of the last turn (the settle time runs from here)
         self._target = 0.0        # unwrapped heading the current turn aims at, rad
+        self._long_way = False    # the current turn goes more than half a turn
         self._h_prev = None
         self._h_unwrapped = 0.0   # heading accumulated call by call (no 2 pi jumps), rad
         self._new_goal = True
@@ -655,6 +663,7 @@ class HeadingController:
                 self._direction, self._t_on, self._half = d, t, 0
                 self._stopping, self._e_prev = False, None
                 self._target = self._h_unwrapped + d * float((d * err) % (2 * math.pi))
+                self._long_way = remaining > math.pi
         amp = freq = 0.0
         predicted = float("nan")
         if self._direction:
@@ -684,8 +693,12 @@ class HeadingController:
                 amp, freq = s.amplitude, s.frequency_hz
                 alpha = undulation_alpha(self.lqr.h, amp, self.model.n, self.lqr.max_effort)
                 tau = tau + alpha * self.lqr.h * math.sin(phase)      # eq. (6), switched
+        blocked = self._direction == 0 and abs(err) > self.on_band_rad and \
+            self._choose(err) == 0
         self._status = HeadingStatus(self._direction != 0, err, h, self.goal_heading_rad,
-                                     self._direction, amp, freq, predicted)
+                                     self._direction, amp, freq, predicted,
+                                     long_way=bool(self._direction and self._long_way),
+                                     blocked=bool(blocked))
         return tau
 
     def _choose(self, err):

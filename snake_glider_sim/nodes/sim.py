@@ -675,9 +675,23 @@ class SimNode(Node):
         st.name = f"{self.get_fully_qualified_name()}: commands"
         st.hardware_id = "snake_glider_sim"
         bad = sum(self.refused.values())
-        st.level = DiagnosticStatus.WARN if (bad or self.watchdog_tripped) else DiagnosticStatus.OK
-        st.message = ("watchdog: no commands, joints in the safe state" if self.watchdog_tripped
-                      else f"{bad} commands refused or clamped" if bad else "ok")
+        # The worst first: a toppled or failed chain is an error whatever the commands did.
+        if self.status == ChainState.STATUS_DIVERGED:
+            st.level = DiagnosticStatus.ERROR
+            st.message = (f"diverged: |phi| or |psi| reached {self.cfg['divergence_deg']:g} deg;"
+                          " state frozen until a reset")
+        elif self.status == ChainState.STATUS_FAILED:
+            st.level = DiagnosticStatus.ERROR
+            st.message = "failed: non-finite state; last finite state frozen until a reset"
+        elif self.watchdog_tripped:
+            st.level = DiagnosticStatus.WARN
+            st.message = "watchdog: no commands, joints in the safe state"
+        elif bad:
+            st.level = DiagnosticStatus.WARN
+            st.message = f"{bad} commands refused or clamped"
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = "paused" if self.paused else "ok"
         values = {"accepted": self.accepted, **self.refused,
                   "watchdog_trips": self.watchdog_trips,
                   "status": {0: "running", 1: "diverged", 2: "paused", 3: "failed"}[self.status],
@@ -693,6 +707,10 @@ class SimNode(Node):
 
     def _watchdog(self):
         if self.last_command_wall is None:
+            return
+        if self.paused or self.status != ChainState.STATUS_RUNNING:
+            # Nothing moves: no command is missing (resume restarts the watchdog's clock).
+            self.last_command_wall = time.monotonic()
             return
         if time.monotonic() - self.last_command_wall > self.cfg["command_timeout_s"]:
             if not self.watchdog_tripped:
