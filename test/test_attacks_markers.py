@@ -22,7 +22,8 @@ def test_markers_refuses_runtime_changes_with_the_reason(tmp_path):
             r = srv.call(SetParameters, "/markers/set_parameters",
                          SetParameters.Request(parameters=[_param_msg(name, value)]), 60)
             assert not r.results[0].successful, (name, r)
-            assert "start-up only" in r.results[0].reason and name in r.results[0].reason
+            # (read at start-up only: read-only parameters, refused by rclpy)
+            assert f"read-only parameter: {name}" in r.results[0].reason, r.results[0].reason
         got = srv.call(GetParameters, "/markers/get_parameters",
                        GetParameters.Request(names=["rate_hz"]), 60)
         assert _value(got.values[0]) == 20.0

@@ -383,18 +383,19 @@ def _x(model, msg):
 
 # (parameter, value, text the refusal must contain)
 UNDULATION_RUNTIME_ATTACKS = [
-    ("amplitude", -1.0, "parameter amplitude must be a number in 0..10, got -1.0"),
-    ("amplitude", 1e300, "amplitude must be a number in 0..10"),
-    ("amplitude", NAN, "amplitude must be a number in"),
-    ("amplitude", -INF, "amplitude must be a number in"),
+    # (a number outside the descriptor's range: rclpy's own reason; the rest: the rules')
+    ("amplitude", -1.0, "Parameter amplitude out of range Min: 0.0, Max: 10.0, value: -1.0"),
+    ("amplitude", 1e300, "amplitude out of range"),
+    ("amplitude", NAN, "amplitude out of range"),
+    ("amplitude", -INF, "amplitude out of range"),
     ("amplitude", "abc", "amplitude must be a number in 0..10, got 'abc'"),
     ("amplitude", True, "amplitude must be a number in"),
-    ("frequency_hz", 1e300, "frequency_hz must be a number in 0..20 Hz"),
-    ("frequency_hz", -1e-300, "frequency_hz must be a number in"),
+    ("frequency_hz", 1e300, "frequency_hz out of range"),
+    ("frequency_hz", -1e-300, "frequency_hz out of range"),
     ("frequency_hz", BIG, "frequency_hz must be a number in"),
-    ("n_links", 4, "n_links cannot change at run time"),
-    ("n_links", BIG, "n_links must be 0 (from the state) or an integer in 3..100"),
-    ("n_links", 3.0, "n_links must be 0 (from the state) or an integer"),
+    ("n_links", 4, "read-only parameter: n_links"),
+    ("n_links", BIG, "read-only parameter: n_links"),
+    ("n_links", 3.0, "read-only parameter: n_links"),
 ]
 
 
@@ -443,14 +444,12 @@ def test_lqr_n_links_at_run_time_is_refused_with_the_reason(tmp_path):
     c = _Controller("lqr", {}, tmp_path)
     try:
         assert c.command_for(_stamped(1), 120) is not None
-        for value, text in ((4, "n_links cannot change at run time; restart the controller"),
-                            (BIG, "n_links must be 0 (from the state) or an integer in 3..100"),
-                            (-0.0, "n_links must be 0 (from the state) or an integer"),
-                            ("4", "n_links must be 0 (from the state) or an integer")):
+        # (read at start-up only: read-only, refused by rclpy whatever the value)
+        for value in (4, BIG, -0.0, "4", 0):
             r = c.set("n_links", value)
-            assert not r.successful and text in r.reason, (value, r.reason)
+            assert not r.successful and "read-only parameter: n_links" in r.reason, \
+                (value, r.reason)
         assert c.get(["n_links"]) == {"n_links": 0}
-        assert c.set("n_links", 0).successful   # (no change)
         # Still taking n from the state: a 4-chain gets three torques.
         m = _state(4)
         m.header.stamp.sec = 7
@@ -461,15 +460,15 @@ def test_lqr_n_links_at_run_time_is_refused_with_the_reason(tmp_path):
 
 
 GAIT_RUNTIME_ATTACKS = [
-    ("frequency_hz", 1e300, "parameter frequency_hz must be a number in 0..20 Hz, got 1e+300"),
-    ("frequency_hz", NAN, "frequency_hz must be a number in"),
-    ("frequency_hz", -0.5, "frequency_hz must be a number in"),
-    ("amplitude_rad", 1e300, "amplitude_rad must be a number in 0..3.14159 rad"),
-    ("amplitude_rad", INF, "amplitude_rad must be a number in"),
+    ("frequency_hz", 1e300, "Parameter frequency_hz out of range Min: 0.0, Max: 20.0"),
+    ("frequency_hz", NAN, "frequency_hz out of range"),
+    ("frequency_hz", -0.5, "frequency_hz out of range"),
+    ("amplitude_rad", 1e300, "amplitude_rad out of range"),
+    ("amplitude_rad", INF, "amplitude_rad out of range"),
     ("link1_in_wave", "maybe", "link1_in_wave must be true or false"),
     ("link1_in_wave", 1, "link1_in_wave must be true or false"),
-    ("n_links", 5, "n_links cannot change at run time"),
-    ("n_links", BIG_U32, "n_links must be 0 (from the state) or an integer in 2..100"),
+    ("n_links", 5, "read-only parameter: n_links"),
+    ("n_links", BIG_U32, "read-only parameter: n_links"),
 ]
 
 

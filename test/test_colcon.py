@@ -1,10 +1,14 @@
-"""A colcon workspace (issue #9 item 3): this repository in src/ of a fresh workspace, the
-project's .venv as the underlay, the README's one colcon command builds the three packages
-(snake_glider_msgs, snake_glider_sim, snake_glider_control), and after
-`source install/setup.bash` the simulator and the LQR controller run from the install space
-with `ros2 run` and glide. colcon writes nothing into the source tree."""
+"""A colcon workspace (issues #9 item 3, #19 item 2): the README's colcon steps, run as
+written (the block between its ``colcon-steps`` markers; the clone replaced by a copy of
+this working tree) in a fresh workspace from a login shell's environment: ``make setup``
+creates the underlay, colcon builds the three packages (snake_glider_msgs, snake_glider_sim,
+snake_glider_control) and writes nothing into the source tree, and after
+``source install/setup.bash`` the simulator and the LQR controller run from the install
+space with ``ros2 run``. The first start from the install compiles the kernels and says so;
+a SIGTERM then stops it at once with one line; the next start glides."""
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -18,11 +22,19 @@ from ros_helpers import REPO, Monitor, new_domain, ros_env, stamp, stop
 
 pytestmark = pytest.mark.ros
 
-#: The README's command, run from the workspace root with the repository in src/snake_glider.
 #: colcon's crawl stops at the first package.xml (the root: snake_glider_sim), so the two
-#: packages inside it are named as base paths of their own.
+#: packages inside it are named as base paths of their own (as the README's steps do).
 COLCON_PATHS = ["--base-paths", "src", "src/snake_glider/msg_defs",
                 "src/snake_glider/snake_glider_control"]
+
+
+def readme_colcon_steps():
+    """The shell lines of the README's colcon steps (between its markers), comments cut."""
+    with open(os.path.join(REPO, "README.md")) as fh:
+        text = fh.read()
+    block = text.split("<!-- colcon-steps: begin -->")[1].split("<!-- colcon-steps: end -->")[0]
+    body = block.split("```bash\n")[1].split("```")[0]
+    return [line.split("  #")[0].strip() for line in body.splitlines() if line.strip()]
 PACKAGES = {"snake_glider_msgs": ("src/snake_glider/msg_defs", "ros.ament_cmake"),
             "snake_glider_sim": ("src/snake_glider", "ros.ament_python"),
             "snake_glider_control": ("src/snake_glider/snake_glider_control", "ros.ament_python")}
@@ -59,6 +71,10 @@ def _user_env(tmp_path, domain):
     env = {"PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": str(tmp_path / "home"),
            "LANG": "C.UTF-8", "COLCON_HOME": str(tmp_path / "colcon_home"),
            "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
+    # (the machine's package index settings and proxies, as the user's shell has them)
+    env.update({k: v for k, v in os.environ.items()
+                if k.startswith("PIP_") or k.lower() in ("http_proxy", "https_proxy",
+                                                         "no_proxy")})
     # private domain, localhost only, logs in the project, no analytics. Not
     # FASTDDS_DEFAULT_PROFILES_FILE: the nodes must find the installed copy of the profile.
     env.update({k: ros_env(domain)[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
@@ -90,25 +106,30 @@ def _processes_under(path):
 
 
 def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
-    t_start = time.monotonic()
     from snake_glider_sim import ament_layout
 
-    # The underlay: the venv with its local_setup.sh/.bash (make setup writes them; rewritten
-    # here, idempotently, so that the test runs what the code writes now).
-    ament_layout.install_underlay_scripts(sys.prefix)
-    underlay = os.path.join(sys.prefix, "local_setup.bash")
+    t_start = time.monotonic()
+    steps = readme_colcon_steps()
+    assert steps[0] == "mkdir -p ws/src && cd ws && git clone <this repository> src/snake_glider"
+    assert steps[-1].startswith("ros2 run snake_glider_sim sim &")
+    setup_line, underlay_line, build_line, install_line = steps[1:-1]
+    assert build_line == "colcon build " + " ".join(COLCON_PATHS)
 
     ws = tmp_path / "ws"
     src = ws / "src" / "snake_glider"
-    _copy_repo(src)
-    before = _tree(ws / "src")
+    _copy_repo(src)  # (the clone of steps[0])
     domain = new_domain()
     env = _user_env(tmp_path, domain)
-    paths = " ".join(COLCON_PATHS)
-
+    # -- the underlay: make setup (the venv, its wheels, the interfaces, local_setup.bash)
+    _bash(setup_line, ws, env, 1200, tmp_path / "setup.log")
+    t_setup = time.monotonic()
+    underlay = src / ".venv"
+    before = _tree(ws / "src")
     # -- build: one command (colcon and ros2 come from the sourced underlay)
-    _bash(f". {underlay} && colcon build {paths}", ws, env, 300, tmp_path / "build.log")
-    listed = _bash(f". {underlay} && colcon list {paths}", ws, env, 60, tmp_path / "list.log")
+    _bash(f"{underlay_line} && {build_line}", ws, env, 300, tmp_path / "build.log")
+    paths = " ".join(COLCON_PATHS)
+    listed = _bash(f"{underlay_line} && colcon list {paths}", ws, env, 60,
+                   tmp_path / "list.log")
     print(f"colcon list:\n{listed}", end="")
     rows = {tuple(line.split("\t")) for line in listed.splitlines() if line.strip()}
     assert rows == {(name, path, f"({kind})") for name, (path, kind) in PACKAGES.items()}
@@ -138,7 +159,8 @@ def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
     assert (inst / "snake_glider_msgs" / site / "snake_glider_msgs/msg/_chain_state.py").is_file()
 
     # -- a shell that sourced install/setup.bash (which chains the venv underlay)
-    setup = f". {inst}/setup.bash"
+    assert install_line == "source install/setup.bash"
+    setup = f"cd {ws} && {install_line}"
     where = _bash(
         f"{setup} && python -c 'import snake_glider_msgs.msg as m, snake_glider_sim as s, "
         f"snake_glider_control as c; print(m.__file__); print(s.__file__); print(c.__file__)' "
@@ -147,10 +169,10 @@ def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
     assert where[0].startswith(f"{inst}/snake_glider_msgs/{site}/"), where
     assert where[1].startswith(f"{inst}/snake_glider_sim/{site}/"), where
     assert where[2].startswith(f"{inst}/snake_glider_control/{site}/"), where
-    assert where[3] == os.path.join(sys.prefix, "bin", "ros2")
+    assert where[3] == str(underlay / "bin" / "ros2")
     assert where[4].split(":") == [str(inst / "snake_glider_control"),
                                    str(inst / "snake_glider_sim"),
-                                   str(inst / "snake_glider_msgs"), sys.prefix]
+                                   str(inst / "snake_glider_msgs"), str(underlay)]
 
     def ros2_run(package, exe, params, log):
         args = " ".join(f"-p {k}:={v}" for k, v in params.items())
@@ -159,14 +181,36 @@ def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
             ["bash", "-c", f"{setup} && exec ros2 run {package} {exe} --ros-args {args}"],
             cwd=ws, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
 
+    # -- the first start from the install compiles the kernels, and says so; SIGTERM stops it
+    first = ros2_run("snake_glider_sim", "sim", {}, tmp_path / "first.log")
+    t0 = time.monotonic()
+    while "compiling the model's kernels" not in (tmp_path / "first.log").read_text() and \
+            first.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.1)
+    assert "compiling the model's kernels" in (tmp_path / "first.log").read_text(), \
+        (tmp_path / "first.log").read_text()[-2000:]
+    time.sleep(2.0)  # (well inside the compilation)
+    first.send_signal(signal.SIGTERM)
+    t_signal = time.monotonic()
+    assert first.wait(timeout=60) == 128 + signal.SIGTERM, (tmp_path / "first.log").read_text()
+    stopped_in = time.monotonic() - t_signal
+    text = (tmp_path / "first.log").read_text()
+    assert text.strip().splitlines()[-1] == "interrupted by SIGTERM during start-up", text
+    # (a signal is handled between two bytecodes: LLVM may be inside one long call)
+    assert "Traceback" not in text and stopped_in < 30, (stopped_in, text)
+
     sim = ros2_run("snake_glider_sim", "sim", {"real_time_factor": 0.0, "lockstep": "true",
                                                "min_subscribers": 1}, tmp_path / "sim.log")
     lqr = ros2_run("snake_glider_control", "lqr", {}, tmp_path / "lqr.log")
     mon = Monitor(domain)
     try:
-        reached = mon.spin_until(lambda m: stamp(m) >= 8.0, 90)
+        reached = mon.spin_until(lambda m: stamp(m) >= 8.0, 600)
         logs = "".join(open(tmp_path / f).read()[-1500:] for f in ("sim.log", "lqr.log"))
         assert reached, f"no glide to 8 s from the install space:\n{logs}"
+        compiled = re.search(r"kernels ready in ([0-9.]+) s", open(tmp_path / "sim.log").read())
+        assert compiled, logs  # (compiled now: the SIGTERM's start was cut short)
+        print(f"kernels compiled in the install space in {compiled.group(1)} s; SIGTERM "
+              f"during compilation stopped the first start in {stopped_in:.1f} s")
         # the processes run the install space's files, the message libraries included
         for proc, exe in ((sim, "snake_glider_sim/lib/snake_glider_sim/sim"),
                           (lqr, "snake_glider_control/lib/snake_glider_control/lqr")):
@@ -196,4 +240,5 @@ def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     assert not left, f"left running: {left}"
-    print(f"build {t_built - t_start:.1f} s, total {time.monotonic() - t_start:.1f} s")
+    print(f"make setup {t_setup - t_start:.1f} s, colcon build {t_built - t_setup:.1f} s, "
+          f"total {time.monotonic() - t_start:.1f} s")

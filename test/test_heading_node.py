@@ -150,7 +150,7 @@ def test_heading_node_turns_toward_the_goal_and_refuses_bad_goals(tmp_path):
                             ("settle_s", 1.0)):
             r = _call(mon, clients, SetParameters, "/heading/set_parameters",
                       SetParameters.Request(parameters=[_param(name, value)]))
-            assert not r.results[0].successful and "cannot change at run time" in \
+            assert not r.results[0].successful and f"read-only parameter: {name}" in \
                 r.results[0].reason, (name, r.results[0].reason)
         _spin_for(mon, 0.3)
         assert heading.poll() is None, "the heading node exited on a bad goal"

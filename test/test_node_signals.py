@@ -3,8 +3,9 @@
 A SIGINT while spinning ends the spin between callbacks: a callback that is running when it
 arrives finishes (before: Python's KeyboardInterrupt landed inside it; in fresh-clone CI a
 simulator published a state and logged it to its live Rerun recording, but was stopped
-before counting it: 911 rows against 910 published). A second SIGINT interrupts a callback
-that does not return; a SIGINT during start-up stops the process with one line, exit 130."""
+before counting it: 911 rows against 910 published); SIGTERM likewise. A second SIGINT
+interrupts a callback that does not return; SIGINT or SIGTERM during start-up (e.g. while the
+kernels compile) stops the process at once with one line, exit 128 + the signal."""
 import signal
 import subprocess
 import sys
@@ -106,11 +107,22 @@ def test_a_second_sigint_interrupts_a_callback_that_does_not_return():
     assert "Traceback" not in err, err[-2000:]
 
 
-def test_sigint_during_start_up_stops_with_one_line():
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_start_up_stops_with_one_line(sig):
     proc = _start(0.0, start_s=60.0)
     _wait_for_line(proc, "building")  # (rclpy initialised, the node being built)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     rc, lines, err = _finish(proc, timeout=30)
-    assert rc == 130, (rc, err[-2000:])
-    assert err.strip().splitlines() == ["interrupted during start-up"], err[-2000:]
+    assert rc == 128 + sig, (rc, err[-2000:])
+    assert err.strip().splitlines() == [f"interrupted by {sig.name} during start-up"], \
+        err[-2000:]
     assert "spinning" not in lines
+
+
+def test_sigterm_while_spinning_lets_the_callback_finish():
+    proc = _start(0.5)
+    _wait_for_line(proc, "begin")
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    rc, lines, err = _finish(proc)
+    assert rc == 0 and lines[0] == "end" and lines[-1] == "closed", (rc, lines, err[-2000:])

@@ -40,6 +40,7 @@ snake_glider_sim.model.fast`` compiles everything once (``make setup`` runs it).
 from __future__ import annotations
 
 import math
+import os
 from collections import namedtuple
 
 import numba
@@ -1134,6 +1135,17 @@ def warm_up():
             ctl = passive_control(3, 1, mode=mode)._replace(wind=winds)
             run_batch(p, ctl, x[None, :], 0.01, 1e-6, 1e-8, np.radians(80.0), True,
                       np.array([0.0]))
+
+
+def kernels_cached():
+    """Whether Numba's on-disk cache holds the simulator's kernels already (True), or they
+    will be compiled on first use (False: ~1 min on 2 cores, e.g. the first start of a fresh
+    installation); None if it cannot tell (Numba's cache layout is not public API)."""
+    try:
+        return all(os.path.exists(k._cache._cache_file._index_path)
+                   for k in (rk4_period_torque, rk4_period_prescribed, outputs_wind))
+    except AttributeError:
+        return None
 
 
 def passive_control(n_links, batch_size, mode=0):

@@ -175,46 +175,72 @@ def state_from_msg(model, msg):
         theta=msg.shape_angle, theta_dot=msg.shape_rate)
 
 
-class SigintPolicy:
-    """Python's SIGINT handler of a node process (installed by run_node before rclpy.init,
-    so that rclpy's own handler, which shuts the context down, runs first and chains here).
+class Interrupted(Exception):
+    """A stop signal (SIGINT or SIGTERM) during a node's start-up."""
 
-    Before spinning (start-up, which may compile kernels for tens of seconds) Ctrl-C raises
-    KeyboardInterrupt as usual. While spinning it does not: the shut-down context already ends
-    the spin at a clean point between callbacks (ExternalShutdownException), whereas a
-    KeyboardInterrupt raised as well lands wherever the main thread is, inside a callback or
-    the executor's bookkeeping: a state published but neither logged nor counted (seen: a
-    live Rerun log one row longer than the count), a bag message half written. A second
-    Ctrl-C while spinning raises, for a callback that does not return."""
+    def __init__(self, signum):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class SignalPolicy:
+    """Python's SIGINT and SIGTERM handler of a node process (installed by run_node before
+    rclpy.init, so that rclpy's own handler, which shuts the context down, runs first and
+    chains here).
+
+    Before spinning (start-up, which may compile kernels for tens of seconds) either signal
+    raises :class:`Interrupted`: the start-up stops at once, with one line. While spinning
+    it does not: the shut-down context already ends the spin at a clean point between
+    callbacks (ExternalShutdownException), whereas an exception raised as well lands
+    wherever the main thread is, inside a callback or the executor's bookkeeping: a state
+    published but neither logged nor counted (seen: a live Rerun log one row longer than the
+    count), a bag message half written. A second signal while spinning raises, for a
+    callback that does not return."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self):
         self.spinning = False
         self.received = 0
 
+    def install(self):
+        for s in self.SIGNALS:
+            signal.signal(s, self)
+
     def __call__(self, signum, frame):
         self.received += 1
         if not self.spinning or self.received > 1:
-            raise KeyboardInterrupt
+            raise Interrupted(signum)
 
 
-def spin_until_shutdown(node, sigint=None):
+def _interrupted(exc):
+    """The Interrupted behind ``exc`` (itself, or the cause of the SystemError Numba makes of
+    an exception raised while compiled code runs), else None."""
+    for e in (exc, exc.__cause__, exc.__context__):
+        if isinstance(e, Interrupted):
+            return e
+    return None
+
+
+def spin_until_shutdown(node, signals=None):
     """Spin; on Ctrl-C or SIGTERM destroy the node and shut down cleanly (exit code 0).
-    ``sigint``: the process's SigintPolicy, told when spinning starts."""
+    ``signals``: the process's SignalPolicy, told when spinning starts."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.impl.implementation_singleton import rclpy_implementation
 
     try:
-        if sigint is not None:
-            sigint.spinning = True
+        if signals is not None:
+            signals.spinning = True
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, Interrupted, ExternalShutdownException):
         pass
     except SystemError as exc:
-        # SIGINT's KeyboardInterrupt raised while a compiled (Numba) call runs comes out as
-        # "returned a result with an exception set", the KeyboardInterrupt as its cause: the
+        # A signal's exception raised while a compiled (Numba) call runs comes out as
+        # "returned a result with an exception set", the exception as its cause: the
         # requested shutdown too. Anything else is re-raised.
-        if not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+        if not (_interrupted(exc) or isinstance(exc.__cause__ or exc.__context__,
+                                                KeyboardInterrupt)):
             raise
     except rclpy_implementation.RCLError:
         # A signal shuts the context down while a callback is running (a publish, a wait
@@ -416,13 +442,16 @@ def run_node(node_factory, argv=None):
 
     args = argv if argv is not None else sys.argv
     problem = environment_error() or _params_file_error(args)
-    sigint = None
+    signals = None
     if problem is None and threading.current_thread() is threading.main_thread():
-        sigint = SigintPolicy()
-        signal.signal(signal.SIGINT, sigint)
+        signals = SignalPolicy()
+        signals.install()
     if problem is None:
         try:
             rclpy.init(args=args)
+        except Interrupted as exc:
+            print(f"interrupted by {exc} during start-up", file=sys.stderr)
+            return 128 + exc.signum
         except rclpy_implementation.RCLError as exc:
             # (e.g. a params file that is YAML but not rcl's layout); rcl's own text carries
             # source locations of the wheel's build, cut off at the first " at /".
@@ -437,13 +466,16 @@ def run_node(node_factory, argv=None):
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    except KeyboardInterrupt:
-        # Ctrl-C during start-up (e.g. while the kernels compile): stop, no traceback.
-        print("interrupted during start-up", file=sys.stderr)
+    except (Interrupted, SystemError) as exc:
+        # A stop signal during start-up (e.g. while the kernels compile): stop, one line.
+        stop = _interrupted(exc)
+        if stop is None:
+            raise
+        print(f"interrupted by {stop} during start-up", file=sys.stderr)
         rclpy.try_shutdown()
-        return 130
+        return 128 + stop.signum
     guard_sim_time(node)
-    spin_until_shutdown(node, sigint)
+    spin_until_shutdown(node, signals)
     return 0
 
 
@@ -910,6 +942,51 @@ def check_rule(rules, name, value, what="parameter"):
     return value
 
 
+def parameter_descriptor(default, description, lo=None, hi=None, zero=False, choices=(),
+                         read_only=False, unit=""):
+    """The rcl_interfaces/ParameterDescriptor that describes a node parameter to ROS tools
+    (``ros2 param describe``, rqt): type (the default's), description (with the unit),
+    range (FloatingPointRange / IntegerRange over lo..hi, widened to 0 when ``zero`` allows
+    it; rclpy then refuses a value of the parameter's type outside it), the allowed strings
+    as additional constraints, read_only for parameters read at start-up only. Dynamic
+    typing stays on: an integer given for a number reaches the node's own rule."""
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                    ParameterType)
+
+    types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+             list: ParameterType.PARAMETER_STRING_ARRAY}
+    d = ParameterDescriptor(type=types[type(default)],
+                            description=description + (f" ({unit})" if unit else ""),
+                            read_only=bool(read_only), dynamic_typing=True)
+    if lo is not None and hi is not None and not isinstance(default, bool):
+        low = min(lo, 0) if zero else lo
+        if isinstance(default, int):
+            d.integer_range = [IntegerRange(from_value=int(low), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(low),
+                                                         to_value=float(hi), step=0.0)]
+        if zero:
+            d.additional_constraints = f"{lo:g}..{hi:g}, or exactly 0 ({zero})" \
+                if isinstance(zero, str) else f"{lo:g}..{hi:g}, or exactly 0"
+    if choices:
+        d.additional_constraints = "one of: " + ", ".join(map(str, choices))
+    if read_only:
+        d.additional_constraints = (d.additional_constraints + "; " if
+                                    d.additional_constraints else "") + \
+            "read at start-up only (restart the node with the new value)"
+    return d
+
+
+def describe_parameters(node, descriptors):
+    """Give the declared parameters their full descriptors (name -> ParameterDescriptor),
+    once their start-up values have been checked by the node's own rules: declared first
+    with a description only, so that a bad start-up value gets the rule's one-line message
+    rather than rclpy's."""
+    for name, descriptor in descriptors.items():
+        node.set_descriptor(name, descriptor)
+
+
 def declare_rules(node, rules):
     """Declare every parameter of ``rules`` on ``node`` (with its description) and return
     their start-up values, each checked by check_rule (ModelInputError: run_node prints it as
@@ -923,7 +1000,11 @@ def declare_rules(node, rules):
             node.declare_parameter(name, rule.default,
                                    ParameterDescriptor(description=rule.description,
                                                        dynamic_typing=True))
-    return {name: check_rule(rules, name, node.get_parameter(name).value) for name in rules}
+    values = {name: check_rule(rules, name, node.get_parameter(name).value) for name in rules}
+    describe_parameters(node, {name: parameter_descriptor(
+        rule.default, rule.description, rule.lo, rule.hi, rule.zero, rule.choices,
+        read_only=rule.runtime is not None, unit=rule.unit) for name, rule in rules.items()})
+    return values
 
 
 def changes_by_rules(rules, current, params):

@@ -718,15 +718,34 @@ def _main(argv, signals):
           f"{s['heading_deg']:.1f} deg")
     print(f"  ROS domain {s['domain_id']} ({s['domain_source']}), namespace {s['namespace']}")
     rec = s.get("recorded")
-    print(f"  bag:   {s['bag']}" + (f"  ({rec} messages)" if rec is not None else ""))
-    print(f"  logs:  {s['logs']}")
+    bag = _shown_path(s["bag"])
+    print(f"  bag:   {bag}" + (f"  ({rec} messages)" if rec is not None else ""))
+    print(f"  logs:  {_shown_path(s['logs'])}")
     if "rrd" in s:
-        print(f"  Rerun: {s['rrd']}   view: .venv/bin/rerun {s['rrd']}")
-    print(f"  replay: ros2 run snake_glider_sim replay {s['bag']} --output out.rrd")
+        rrd = _shown_path(s["rrd"])
+        print(f"  Rerun: {rrd}   view: {_command('rerun')} {rrd}")
+    print(f"  replay: {_command('ros2')} run snake_glider_sim replay {bag} --output out.rrd")
     if "rrd_error" in s:
         print(f"glide: error: .rrd not written: {s['rrd_error']}", file=sys.stderr)
         return 1
     return 0 if s["status"] not in ("diverged", "failed") else 1
+
+
+def _shown_path(path):
+    """``path`` as the summary prints it: relative to the current directory when it lies
+    under it, else absolute (so that every command printed works from here), shell-quoted."""
+    import shlex
+
+    full = os.path.abspath(path)
+    rel = os.path.relpath(full)
+    return shlex.quote(rel if not rel.startswith("..") else full)
+
+
+def _command(name):
+    """The command ``name`` (rerun, ros2) of this environment, the venv's next to this
+    Python, as a path that works from here; else the bare name (found on PATH)."""
+    here = os.path.join(os.path.dirname(sys.executable), name)
+    return _shown_path(here) if os.access(here, os.X_OK) else name
 
 
 if __name__ == "__main__":

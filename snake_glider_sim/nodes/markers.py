@@ -147,11 +147,12 @@ class MarkersNode(Node):
 
         from rcl_interfaces.msg import ParameterDescriptor
 
-        # (dynamic typing: rate_hz:=30 is a number too, and every refusal is ours, one line)
-        dyn = ParameterDescriptor(dynamic_typing=True)
+        # (dynamic typing: rate_hz:=30 is a number too, and every refusal at start-up is
+        # ours, one line; a descriptor each: rclpy keeps, and changes, the object it is given)
         values = {}
         for name, (default, lo, hi, text) in PARAMETERS.items():
-            self.declare_parameter(name, default, dyn)
+            self.declare_parameter(name, default,
+                                   ParameterDescriptor(description=text, dynamic_typing=True))
             v = self.get_parameter(name).value
             integer = isinstance(default, int)
             if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)) \
@@ -160,10 +161,16 @@ class MarkersNode(Node):
                 raise ValueError(f"parameter {name} ({text}) must be {kind} in {lo:g}..{hi:g}, "
                                  f"got {v!r}")
             values[name] = v
-        self.declare_parameter("forces", True, dyn)
+        forces_text = "draw the aerodynamic force on each link"
+        self.declare_parameter("forces", True, ParameterDescriptor(description=forces_text,
+                                                                   dynamic_typing=True))
         forces = self.get_parameter("forces").value
         if not isinstance(forces, bool):
             raise ValueError(f"parameter forces must be true or false, got {forces!r}")
+        descriptors = {name: common.parameter_descriptor(default, text, lo, hi, read_only=True)
+                       for name, (default, lo, hi, text) in PARAMETERS.items()}
+        descriptors["forces"] = common.parameter_descriptor(True, forces_text, read_only=True)
+        common.describe_parameters(self, descriptors)
         # Read at start-up only: a change at run time is refused with the reason, not
         # reported successful with no effect.
         self.add_on_set_parameters_callback(self._refuse_parameter_changes)

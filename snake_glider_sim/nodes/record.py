@@ -100,6 +100,18 @@ DEFAULT_TOPICS = {
 LATCHED_TOPICS = (common.TF_STATIC_TOPIC, common.ROBOT_DESCRIPTION_TOPIC)
 _PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"}
+#: The recorder's parameters (all read at start-up, like rosbag2's): name -> (default, lo,
+#: hi, description), for their descriptors.
+PARAMETER_DESCRIPTIONS = {
+    "output": ("", None, None, "bag folder to create (default bags/rosbag2_YYYY_MM_DD-HH_MM_SS"
+                               "); relative to the current directory"),
+    "overwrite": (False, None, None, "replace an existing bag folder (never a folder holding "
+                                     "other files)"),
+    "topics": (list(DEFAULT_TOPICS), None, None, "topics to record (each of a known type)"),
+    "chunk_size": (65536, 1024, 1 << 30, "MCAP chunk size, bytes"),
+    "metadata_json": ("{}", None, None, "the run's parameters, a JSON object stored as MCAP "
+                                        "metadata snake_glider_run"),
+}
 #: The recorder's own subscription: reliable, deep enough for a burst of a lockstep run.
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                  reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
@@ -619,11 +631,8 @@ class _Channel:
 class RecordNode(Node):
     def __init__(self):
         super().__init__("record")
-        self.declare_parameter("output", "")
-        self.declare_parameter("overwrite", False)
-        self.declare_parameter("topics", list(DEFAULT_TOPICS))
-        self.declare_parameter("chunk_size", 65536)
-        self.declare_parameter("metadata_json", "{}")
+        for name, (default, _, _, _) in PARAMETER_DESCRIPTIONS.items():
+            self.declare_parameter(name, default)
         self.closed = True  # until the writer exists: close() has nothing to finish
         output = self.get_parameter("output").value
         overwrite = self.get_parameter("overwrite").value
@@ -650,6 +659,9 @@ class RecordNode(Node):
         if unknown:
             raise RecordError(f"parameter topics: no known type for {unknown}; "
                               f"known: {sorted(DEFAULT_TOPICS)}")
+        common.describe_parameters(self, {name: common.parameter_descriptor(
+            default, text, lo, hi, read_only=True)
+            for name, (default, lo, hi, text) in PARAMETER_DESCRIPTIONS.items()})
         folder = prepare_output(output, overwrite) if output else default_output()
         self.folder = folder
         name = os.path.basename(os.path.normpath(folder))

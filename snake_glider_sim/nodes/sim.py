@@ -176,6 +176,10 @@ PARAMETERS = {
                       "time since the last reset (they come back after a reset); lateral = "
                       "horizontal, 90 deg left of the initial state's heading; a change "
                       "replaces them at once (gusts of the start_gust service stay)"),
+    "console_period_s": Spec(10.0, "wall seconds between two status lines on the console "
+                                   "(sim time, states per second, real-time factor, what it "
+                                   "does); 0: none", 0.1, 3600.0, zero=True,
+                             runtime="console_period_s " + _RESTART),
     "publish_tf": Spec(True, "publish the chain as a robot: its frames on /tf and /tf_static "
                              "(world -> base_link -> link_1..n), its URDF on robot_description "
                              "and its odometry (nav_msgs/Odometry) on odom",
@@ -274,6 +278,11 @@ class SimNode(Node):
         self.cfg = validate({name: self.get_parameter(name).value for name in PARAMETERS})
         if self.get_parameter("use_sim_time").value is not False:
             raise ModelInputError(USE_SIM_TIME_REASON)
+        # The full descriptors (ranges, read-only) once the start-up values passed the rules.
+        common.describe_parameters(self, {name: common.parameter_descriptor(
+            spec.default, spec.description, spec.lo, spec.hi, spec.zero, spec.choices,
+            read_only=spec.runtime not in (None, NEXT_RESET))
+            for name, spec in PARAMETERS.items()})
         self._params = self._make_params(self.cfg["coefficient_file"])
         self.callback_errors = 0
         self.add_on_set_parameters_callback(
@@ -320,6 +329,9 @@ class SimNode(Node):
         self.watchdog_trips = 0
         # wall time, like diagnostic_updater
         self.create_timer(1.0, common.guarded(self, self._publish_diagnostics))
+        self._console_last = None
+        if self.cfg["console_period_s"] > 0:
+            self.create_timer(self.cfg["console_period_s"], common.guarded(self, self._console))
         self.paused = False
         self.published = 0
         self._last_publish_wall = -math.inf
@@ -327,8 +339,16 @@ class SimNode(Node):
         self.timing = common.PeriodTiming()
         self.finished = False
         self._named_ready = False
+        cached = fast.kernels_cached()
+        if cached is False:
+            self.get_logger().info(
+                "compiling the model's kernels (the first start of this installation: about "
+                "a minute on 2 cores; cached for the next starts; Ctrl-C stops it)")
+        t0 = time.monotonic()
         self.reset_simulation(self.cfg["n_links"], self.cfg["initial_condition"])
         self._load_kernels()
+        if cached is False or time.monotonic() - t0 > 5.0:
+            self.get_logger().info(f"kernels ready in {time.monotonic() - t0:.1f} s")
         self._timer = None
         self._start_timer()
         self.get_logger().info(
@@ -660,8 +680,47 @@ class SimNode(Node):
         # (stamped ahead of the restarted clock) must not make every later one look old.
         self.last_command_stamp = max(self.last_command_stamp, min(stamp, self.t))
         if self.watchdog_tripped:
-            self.get_logger().info("commands resumed")
+            self.get_logger().info(f"commands resumed, from {self._commanders()}")
             self.watchdog_tripped = False
+        if self.accepted == 1:
+            self.get_logger().info(f"first command, from {self._commanders()} on "
+                                   f"{self._command_sub.topic_name}: flying")
+
+    def _commanders(self):
+        """The nodes publishing on the command topic, by name (who commands the joints)."""
+        infos = self.get_publishers_info_by_topic(self._command_sub.topic_name)
+        names = sorted({"/".join(filter(None, (i.node_namespace.strip("/"), i.node_name)))
+                        for i in infos})
+        return ", ".join("/" + n for n in names) or "(a publisher that is gone)"
+
+    def _console(self):
+        """Every console_period_s of wall time: what the simulator is doing, in one line (a
+        by-hand run shows it is waiting, flying or stopped, and how fast)."""
+        now = time.monotonic()
+        last = self._console_last
+        self._console_last = (now, self.t, self.published)
+        if last is None or self.published == 0:
+            return
+        wall, t, published = now - last[0], self.t - last[1], self.published - last[2]
+        if self.status != ChainState.STATUS_RUNNING or self.paused:
+            doing = self._status_word()
+        elif self._waiting():
+            doing = (f"waiting for a controller: no command yet on "
+                     f"{self._command_sub.topic_name} ({self.cfg['command_mode']} mode)"
+                     if self.last_command_wall is None else "waiting for the command of this "
+                     "state (lockstep)")
+        else:
+            doing = "flying"
+        self.get_logger().info(
+            f"t = {self.t:.2f} s, {published / wall:.0f} states/s, "
+            f"{t / wall:.2f}x real time, {doing}")
+
+    def _status_word(self):
+        if self.status == ChainState.STATUS_DIVERGED:
+            return "toppled (frozen until a reset)"
+        if self.status == ChainState.STATUS_FAILED:
+            return "failed (frozen until a reset)"
+        return "paused"
 
     def _publish_diagnostics(self):
         if self.refused["oversized"] != self._oversized_trimmed:
@@ -843,7 +902,10 @@ class SimNode(Node):
             if abs(x[3]) >= limit or abs(x[4]) >= limit:
                 self.get_logger().warning(
                     f"chain toppled at t = {self.t:.3f} s (|phi| or |psi| >= "
-                    f"{self.cfg['divergence_deg']:g} deg)")
+                    f"{self.cfg['divergence_deg']:g} deg): "
+                    + ("reset to the initial condition (on_divergence reset)"
+                       if self.cfg["on_divergence"] == "reset" else
+                       "state frozen until a reset (on_divergence freeze)"))
                 if self.cfg["on_divergence"] == "reset":
                     self.reset_simulation(self.model.n, self.cfg["initial_condition"])
                 else:
@@ -926,7 +988,9 @@ class SimNode(Node):
         self.joint_pub.publish(joints)
         if self.published == 1:
             # (wall-clock stamped by the logger: the benchmark's time to the first state)
-            self.get_logger().info("first state published")
+            waiting = (f"; waiting for a controller on {self._command_sub.topic_name} "
+                       f"({self.cfg['command_mode']} mode)" if self._waiting() else "")
+            self.get_logger().info(f"first state published{waiting}")
         t2 = time.perf_counter()
         self.timing.add("build", t1 - t0)
         self.timing.add("publish", t2 - t1)
@@ -975,6 +1039,10 @@ class SimNode(Node):
             return response
         response.success = True
         response.message = f"reset: n_links={self.model.n}"
+        how = "to the fixed point" if request.to_fixed_point else (
+            f"to phi_i {request.phi_i_deg:g} deg, psi_i {request.psi_i_deg:g} deg, velocity "
+            f"deviation {request.velocity_deviation:g}")
+        self.get_logger().info(f"reset (service) {how}, n_links {self.model.n}: t = 0")
         self.publish()
         return response
 
