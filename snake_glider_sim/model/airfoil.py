@@ -1,7 +1,7 @@
 """Steady lift and drag coefficients of the snake airfoil, with the extension to any angle.
 
 The measured data (Holden et al. 2014, Re = 13000, angles -10..60 deg) are interpolated
-linearly, as the paper's fixed point (alpha = 27.4 deg) requires (MODEL_NOTES.md). A perturbed
+linearly, as the paper's fixed point (alpha = 27.4 deg) requires (docs/MODEL_NOTES.md). A perturbed
 body sees any angle, so the table is extended to the whole range -90..90 deg; flow arriving
 from the other side of the chord is the mirror case and is folded into that range by the
 blade-element code (see :mod:`snake_glider_sim.model.chain`), not here.
@@ -28,7 +28,7 @@ import numpy as np
 from .errors import ModelInputError
 
 _DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")
-#: The default table: Holden et al. 2014, Re = 13000 column (MODEL_NOTES.md).
+#: The default table: Holden et al. 2014, Re = 13000 column (docs/MODEL_NOTES.md).
 DEFAULT_TABLE_PATH = os.path.join(_DATA_DIR, "holden2014_re13000.csv")
 
 
@@ -110,7 +110,7 @@ class CoefficientTable:
             u = (hi - a[-1]) / span  # 0 at the data edge, 1 at 90 deg
             parts_a.append(hi)
             parts_cl.append(cl[-1] * (1.0 - _smoothstep(u)))
-            # Parabola with its vertex at 90 deg (eq. of MODEL_NOTES: CD(90) = 2.1).
+            # Parabola with its vertex at 90 deg (docs/MODEL_NOTES.md: CD(90) = 2.1).
             parts_cd.append(self.cd_at_90 - (self.cd_at_90 - cd[-1]) * (1.0 - u) ** 2)
         return np.concatenate(parts_a), np.concatenate(parts_cl), np.concatenate(parts_cd)
 

@@ -6,7 +6,7 @@ accelerations vanish; for n = 3 the yaw rate omega_z is left free, for n >= 4 om
 the shape rows give the joint torques ``tau_e = -D^{-1} f2``.
 
 The solutions are not unique. With omega = 0 there is a one-parameter **equal-angle family**
-in which every link carries its own weight with zero joint torque (MODEL_NOTES.md): every
+in which every link carries its own weight with zero joint torque (docs/MODEL_NOTES.md): every
 link sees the same span-normal speed ``V`` and the same angle of attack ``alpha*`` with
 ``tan(alpha*) = CD(alpha*) / CL(alpha*)`` (zero in-plane force), and
 ``0.5 rho V^2 chord (L/n) sqrt(CL^2 + CD^2) = (m/n) g`` (V does not depend on n). The

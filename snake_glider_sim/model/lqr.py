@@ -9,7 +9,7 @@ nonlinear response).
 Default weights (the paper gives none): Bryson's rule, ``Q = diag(1 / x_max^2)``,
 ``R = diag(1 / tau_max^2)``, with the expected deviations in :data:`BRYSON_MAX_DEVIATION`
 and ``tau_max`` :data:`BRYSON_MAX_TORQUE`. ``Q = R = I`` puts closed-loop poles near
--1e4 1/s (MODEL_NOTES.md); these keep the fastest pole of the n = 3 and n = 4 loops within a
+-1e4 1/s (docs/MODEL_NOTES.md); these keep the fastest pole of the n = 3 and n = 4 loops within a
 few hundred 1/s, so an explicit Dormand-Prince integrator handles the closed loop.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Physical and numerical parameters of the n-chain glider: the one place they are defined.
 
 The paper (Jafari, Tahmasian, Ross and Socha 2017) does not print its parameter values; the
-defaults below are the public values collected in ``shared/MODEL_NOTES.md``, each with its
+defaults below are the public values collected in ``docs/MODEL_NOTES.md``, each with its
 source. Everything else in the project takes its numbers from a :class:`Parameters` object;
 ``Parameters.from_yaml`` reads overrides from a YAML file (keys are the field names,
 ``coefficient_table`` a CSV path).
@@ -31,7 +31,7 @@ class Parameters:
     chord : float
         Body width (airfoil chord), m. 0.022 m: Socha et al. 2005 morphometrics.
     depth : float
-        Body depth (dorsoventral), m. ~1 cm cross-section depth (MODEL_NOTES.md); used only for
+        Body depth (dorsoventral), m. ~1 cm cross-section depth (docs/MODEL_NOTES.md); used only for
         the link inertia. Each link is a uniform solid box ``length x chord x depth``, so the
         inertia about its own span axis is ``m (chord^2 + depth^2) / 12`` (non-zero: the mass
         matrix of a straight chain is then regular).

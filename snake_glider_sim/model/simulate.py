@@ -482,7 +482,7 @@ def _simulate_compiled(model, x0, t_final, controller, gait, rtol, atol, output_
                       nfev=int(r.nfev[0]))
 
 
-#: Choices of the "forward" direction of figure 8D's initial velocity (MODEL_NOTES.md).
+#: Choices of the "forward" direction of figure 8D's initial velocity (docs/MODEL_NOTES.md).
 FORWARD_DIRECTIONS = ("principal_axis", "link1", "head_tail_chord")
 
 

@@ -1,4 +1,4 @@
-"""Figure 8D under the options the paper leaves open (MODEL_NOTES.md).
+"""Figure 8D under the options the paper leaves open (docs/MODEL_NOTES.md).
 
     python -m snake_glider_sim.studies.figure8d_options
 
