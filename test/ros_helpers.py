@@ -130,3 +130,35 @@ def spin_for(mon, seconds):
 
 def stamp(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def call_service(mon, srv_type, name, request, timeout=60):
+    """Call the service ``name`` from a Monitor's node and return its response (asserts that
+    it is there and answers within ``timeout`` s)."""
+    client = mon.node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=timeout), name
+    future = client.call_async(request)
+    ex = executor(mon)
+    ex.spin_until_future_complete(future, timeout_sec=timeout)
+    ex.remove_node(mon.node)
+    assert future.done(), f"{name} did not answer"
+    return future.result()
+
+
+FOXGLOVE = os.path.join(REPO, "test", "foxglove")
+
+
+def foxglove_decode(mcap_path):
+    """Every message of an MCAP file decoded by Foxglove's parsers (test/foxglove/decode.mjs,
+    run with Node): the JSON it prints (counts, errors, first message of each topic)."""
+    import json
+    import shutil
+
+    import pytest
+
+    if shutil.which("node") is None or not os.path.isdir(os.path.join(FOXGLOVE, "node_modules")):
+        pytest.fail("node and test/foxglove/node_modules are needed (make setup installs them)")
+    r = subprocess.run(["node", os.path.join(FOXGLOVE, "decode.mjs"), str(mcap_path)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-2000:])
+    return json.loads(r.stdout)

@@ -8,9 +8,7 @@ type left unresolved) and the parsers Foxglove uses (@foxglove/rosmsg, rosmsg2-s
 run with Node from test/foxglove). Plus namespaces, two robots on one domain, and what the
 recorder refuses to overwrite.
 """
-import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -19,13 +17,12 @@ from pathlib import Path
 
 import pytest
 
-from ros_helpers import (REPO, Monitor, bag_mcap, new_domain, published_count, ros_env, start,
-                         stamp, stop)
+from ros_helpers import (REPO, Monitor, bag_mcap, foxglove_decode, new_domain, published_count,
+                         ros_env, start, stamp, stop)
 
 pytestmark = pytest.mark.ros
 
 EXAMPLE = os.path.join(REPO, "bags", "example", "lqr_n3_3s")
-FOXGLOVE = os.path.join(REPO, "test", "foxglove")
 RERUN = os.path.join(os.path.dirname(sys.executable), "rerun")
 PERIOD_NS = 10_000_000  # the sim's default 100 Hz
 
@@ -172,12 +169,7 @@ def _transform_count(bag, topic):
 
 
 def test_foxglove_parsers_decode_every_message(bag):
-    if shutil.which("node") is None or not os.path.isdir(os.path.join(FOXGLOVE, "node_modules")):
-        pytest.fail("node and test/foxglove/node_modules are needed (make setup installs them)")
-    r = subprocess.run(["node", os.path.join(FOXGLOVE, "decode.mjs"), bag_mcap(bag)],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-2000:])
-    out = json.loads(r.stdout)
+    out = foxglove_decode(bag_mcap(bag))
     assert out["errors"] == []
     assert out["counts"] == _file_counts(bag_mcap(bag))
     assert out["sample"]["/state"]["n_links"] == 3

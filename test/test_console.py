@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from ros_helpers import REPO, Monitor, executor, new_domain, ros_env, start, stop
+from ros_helpers import REPO, Monitor, call_service, executor, new_domain, ros_env, start, stop
 
 pytestmark = pytest.mark.ros
 
@@ -25,7 +25,8 @@ def _wait_for_text(path, text, timeout):
 
 
 def test_sim_console_tells_waiting_flying_reset_and_toppled(tmp_path):
-    from std_srvs.srv import Trigger  # noqa: F401  (the services' types load)
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
 
     from snake_glider_msgs.srv import Reset
 
@@ -50,8 +51,13 @@ def test_sim_console_tells_waiting_flying_reset_and_toppled(tmp_path):
         line = [x for x in log.read_text().splitlines() if "real time, flying" in x][-1]
         rate = float(line.split(" states/s")[0].split(", ")[-1])
         assert 20 < rate < 150, line  # (100 Hz at real time, give or take a loaded machine)
-        # A reset by the service, then a topple (stop the controller, reset tilted).
+        # A reset by the service, then a topple (stop the controller; not waiting for the
+        # next one's first command; reset tilted).
         assert stop(lqr) == 0
+        r = call_service(mon, SetParameters, "/by_hand/sim/set_parameters",
+                         SetParameters.Request(parameters=[Parameter(
+                             "wait_for_command", value=False).to_parameter_msg()]))
+        assert r.results[0].successful, r.results[0].reason
         client = mon.node.create_client(Reset, "/by_hand/reset")
         assert client.wait_for_service(timeout_sec=60)
         future = client.call_async(Reset.Request(phi_i_deg=60.0, psi_i_deg=60.0))

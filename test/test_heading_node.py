@@ -232,8 +232,8 @@ GUST_ATTACKS = [
 ]
 # (parameters set together, text the refusal must contain)
 WIND_PARAMETER_ATTACKS = [
-    ([("wind_x_m_s", 1e300)], "wind_x_m_s must be in -100..100"),
-    ([("wind_z_m_s", float("nan"))], "wind_z_m_s must be in"),
+    ([("wind_x_m_s", 1e300)], "wind_x_m_s out of range Min: -100.0, Max: 100.0"),  # (rclpy)
+    ([("wind_z_m_s", float("nan"))], "wind_z_m_s out of range"),
     ([("wind_y_m_s", "strong")], None),  # a type change: rclpy's to refuse
     ([("gusts", "bogus")], "parameter gusts: gust 1 'bogus' must be PEAK,LENGTH,DIRECTION"),
     ([("gusts", "3,10,sideways,1")], "DIRECTION 'sideways' must be lateral, vertical"),

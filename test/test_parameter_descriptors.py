@@ -8,23 +8,12 @@ import math
 
 import pytest
 
-from ros_helpers import Monitor, executor, new_domain, start, stop
+from ros_helpers import Monitor, call_service, new_domain, start, stop
 
 pytestmark = pytest.mark.ros
 
 #: Parameters every rclpy node declares itself (not ours to describe).
 RCLPY_OWN = ("use_sim_time", "start_type_description_service")
-
-
-def _call(mon, srv_type, name, request, timeout=60):
-    client = mon.node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), name
-    future = client.call_async(request)
-    ex = executor(mon)
-    ex.spin_until_future_complete(future, timeout_sec=timeout)
-    ex.remove_node(mon.node)
-    assert future.done(), f"{name} did not answer"
-    return future.result()
 
 
 def _expected():
@@ -76,13 +65,13 @@ def test_every_node_describes_its_parameters(tmp_path):
     mon = Monitor(domain)
     try:
         for node, table in expected.items():
-            listed = _call(mon, ListParameters, f"/{node}/list_parameters",
+            listed = call_service(mon, ListParameters, f"/{node}/list_parameters",
                            ListParameters.Request()).result.names
             ours = sorted(n for n in listed if n not in RCLPY_OWN and "." not in n)
             assert ours == sorted(table), (node, set(ours) ^ set(table))
-            described = _call(mon, DescribeParameters, f"/{node}/describe_parameters",
+            described = call_service(mon, DescribeParameters, f"/{node}/describe_parameters",
                               DescribeParameters.Request(names=ours)).descriptors
-            values = _call(mon, GetParameters, f"/{node}/get_parameters",
+            values = call_service(mon, GetParameters, f"/{node}/get_parameters",
                            GetParameters.Request(names=ours)).values
             for name, d, v in zip(ours, described, values):
                 kind, rng, read_only = table[name]
@@ -99,19 +88,19 @@ def test_every_node_describes_its_parameters(tmp_path):
                     assert got[0].step == 0 or kind == ParameterType.PARAMETER_INTEGER
         # rclpy itself refuses, with its reasons: a read-only parameter, and a number out of
         # its range (the node's own rules still judge everything inside the range).
-        r = _call(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[
+        r = call_service(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[
             Parameter(name="n_links", value=ParameterValue(
                 type=ParameterType.PARAMETER_INTEGER, integer_value=4))]))
         assert not r.results[0].successful and "read-only" in r.results[0].reason
-        r = _call(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[
+        r = call_service(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[
             Parameter(name="rate_hz", value=ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE, double_value=1e300))]))
         assert not r.results[0].successful and "rate_hz out of range" in r.results[0].reason
-        r = _call(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[
+        r = call_service(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[
             Parameter(name="rate_hz", value=ParameterValue(
                 type=ParameterType.PARAMETER_DOUBLE, double_value=50.0))]))
         assert r.results[0].successful, r.results[0].reason
-        got = _call(mon, GetParameters, "/sim/get_parameters",
+        got = call_service(mon, GetParameters, "/sim/get_parameters",
                     GetParameters.Request(names=["rate_hz"])).values[0].double_value
         assert math.isclose(got, 50.0)
     finally:

@@ -8,20 +8,9 @@ import time
 
 import pytest
 
-from ros_helpers import Monitor, executor, new_domain, spin_for, start, stop
+from ros_helpers import Monitor, call_service, executor, new_domain, spin_for, start, stop
 
 pytestmark = pytest.mark.ros
-
-
-def _call(mon, srv_type, name, request, timeout=60):
-    client = mon.node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), name
-    future = client.call_async(request)
-    ex = executor(mon)
-    ex.spin_until_future_complete(future, timeout_sec=timeout)
-    ex.remove_node(mon.node)
-    assert future.done(), f"{name} did not answer"
-    return future.result()
 
 
 def _spin_until(mon, done, timeout):
@@ -125,7 +114,7 @@ def test_sim_diagnostics_say_diverged_and_the_watchdog_sleeps_while_paused(tmp_p
         # The LQR-controlled sim: running, then paused, then the controller stops.
         assert _spin_until(mon, lambda: status("paused") is not None
                            and int(value(status("paused"), "accepted")) > 20, 120)
-        assert _call(mon, Trigger, "/paused/pause", Trigger.Request()).success
+        assert call_service(mon, Trigger, "/paused/pause", Trigger.Request()).success
         assert stop(lqr) == 0
         warned = sim_log.read_text().count("no command for")  # (0 unless very loaded)
         diags.clear()
@@ -135,7 +124,7 @@ def test_sim_diagnostics_say_diverged_and_the_watchdog_sleeps_while_paused(tmp_p
         assert value(st, "watchdog_trips") == str(warned)
         assert sim_log.read_text().count("no command for") == warned
         # Resumed with no controller: the watchdog does its job again.
-        assert _call(mon, Trigger, "/paused/resume", Trigger.Request()).success
+        assert call_service(mon, Trigger, "/paused/resume", Trigger.Request()).success
         assert _spin_until(mon, lambda: sim_log.read_text().count("no command for") > warned,
                            30)
         assert _spin_until(mon, lambda: status("paused").message.startswith("watchdog"), 30)

@@ -9,19 +9,13 @@ ChainState's link points. Over real processes: a lockstep glide (sim, lqr, recor
 robots in namespaces on one domain.
 """
 import io
-import json
-import os
-import shutil
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ros_helpers import REPO, Monitor, bag_mcap, executor, new_domain, start, stop
-
-FOXGLOVE = os.path.join(REPO, "test", "foxglove")
+from ros_helpers import Monitor, bag_mcap, executor, foxglove_decode, new_domain, start, stop
 
 
 def _rotation(q):
@@ -175,12 +169,7 @@ def test_recorded_tf_and_odometry_are_the_chain(glide):
 
 @pytest.mark.ros
 def test_foxglove_parsers_decode_tf_and_odometry(glide):
-    if shutil.which("node") is None or not os.path.isdir(os.path.join(FOXGLOVE, "node_modules")):
-        pytest.fail("node and test/foxglove/node_modules are needed (make setup installs them)")
-    r = subprocess.run(["node", os.path.join(FOXGLOVE, "decode.mjs"), bag_mcap(glide)],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-2000:])
-    out = json.loads(r.stdout)
+    out = foxglove_decode(bag_mcap(glide))
     assert out["errors"] == []
     first = _read(glide)
     sample = out["sample"]

@@ -701,7 +701,9 @@ class SimNode(Node):
         self._console_last = (now, self.t, self.published)
         if last is None or self.published == 0:
             return
-        wall, t, published = now - last[0], self.t - last[1], self.published - last[2]
+        # (a reset in between: the sim time since it)
+        wall, t, published = now - last[0], self.t - (last[1] if self.t >= last[1] else 0.0), \
+            self.published - last[2]
         if self.status != ChainState.STATUS_RUNNING or self.paused:
             doing = self._status_word()
         elif self._waiting():
