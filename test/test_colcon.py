@@ -41,12 +41,17 @@ PACKAGES = {"snake_glider_msgs": ("src/snake_glider/msg_defs", "ros.ament_cmake"
 PYVER = "python%d.%d" % sys.version_info[:2]
 
 
-def _tree(root):
-    """path -> (size, mtime_ns) of every file and folder under root."""
+def _tree(root, skip=()):
+    """path -> (size, mtime_ns) of every file and folder under root, but those under the
+    folders ``skip`` (relative to root)."""
     out = {}
     for dirpath, dirnames, filenames in os.walk(root):
+        if os.path.relpath(dirpath, root) in skip:
+            dirnames[:] = filenames[:] = []
         for name in dirnames + filenames:
             p = os.path.join(dirpath, name)
+            if os.path.relpath(p, root) in skip:
+                continue
             st = os.lstat(p)
             out[os.path.relpath(p, root)] = (st.st_size if name in filenames else 0,
                                              st.st_mtime_ns)
@@ -124,7 +129,10 @@ def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
     _bash(setup_line, ws, env, 1200, tmp_path / "setup.log")
     t_setup = time.monotonic()
     underlay = src / ".venv"
-    before = _tree(ws / "src")
+    # (the underlay is a venv in the source tree: colcon's Python writes its own bytecode
+    # there, as it would in /opt/ros; the rest of the tree must stay as it is)
+    venv = os.path.join("snake_glider", ".venv")
+    before = _tree(ws / "src", skip=(venv,))
     # -- build: one command (colcon and ros2 come from the sourced underlay)
     _bash(f"{underlay_line} && {build_line}", ws, env, 300, tmp_path / "build.log")
     paths = " ".join(COLCON_PATHS)
@@ -137,7 +145,7 @@ def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
 
     # colcon wrote only build/ install/ log/ of the workspace: the source tree is unchanged
     # (no *.egg-info, __pycache__, build folder in it)
-    after = _tree(ws / "src")
+    after = _tree(ws / "src", skip=(venv,))
     assert after == before, sorted(set(after.items()) ^ set(before.items()))[:10]
     assert sorted(os.listdir(ws)) == ["build", "install", "log", "src"]
 

@@ -435,14 +435,17 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                   env["FASTDDS_DEFAULT_PROFILES_FILE"])
             os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
             os.environ.setdefault("ROS_LOG_DIR", env["ROS_LOG_DIR"])
-            import rclpy
-            from rclpy.context import Context
-            from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-            from rclpy.node import Node
-            from rclpy.signals import SignalHandlerOptions
-            from snake_glider_msgs.msg import ChainState
+            # (a signal during the import of a C extension would come out as its ImportError:
+            # it is raised once the import is complete instead)
+            with signals.deferred():
+                import rclpy
+                from rclpy.context import Context
+                from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+                from rclpy.node import Node
+                from rclpy.signals import SignalHandlerOptions
+                from snake_glider_msgs.msg import ChainState
 
-            from . import common
+                from . import common
 
             ctx = Context()
             rclpy.init(args=[], context=ctx, domain_id=domain,
@@ -559,7 +562,8 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             phase("writing the .rrd")
             rrd_path = bag + ".rrd"
             try:
-                from .replay import ReplayError, mcap_to_rrd
+                with signals.deferred():  # (the import: as rclpy's above)
+                    from .replay import ReplayError, mcap_to_rrd
 
                 try:
                     mcap_to_rrd(bag, rrd_path)
