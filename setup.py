@@ -22,10 +22,9 @@ PACKAGES = ["snake_glider_sim", "snake_glider_sim.*"]
 if not IN_COLCON:
     PACKAGES += ["snake_glider_control", "snake_glider_control.*"]
 SCRIPTS = [f"{name} = {target}" for name, target in EXECUTABLES[PACKAGE].items()]
-if not IN_COLCON:
-    # The minimal `ros2` command (ros2 run only) of the pip environment: into the venv's bin/.
-    # (A colcon install would put it into lib/snake_glider_sim, where it does not belong.)
-    SCRIPTS.append("ros2 = snake_glider_sim.ros2_run:main")
+# (The minimal `ros2` command of the pip environment, ros2 run only, is written into the
+# venv's bin/ by snake_glider_sim.ament_layout: as a console script here it would land in
+# lib/snake_glider_sim with some pips, where it does not belong.)
 
 setup(
     name=PACKAGE,

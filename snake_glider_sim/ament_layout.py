@@ -2,7 +2,8 @@
 
     python -m snake_glider_sim.ament_layout PREFIX
 
-Writes ``PREFIX/lib/<package>/<executable>`` launchers (run with this interpreter), the
+Writes ``PREFIX/lib/<package>/<executable>`` launchers (run with this interpreter) and
+``PREFIX/bin/ros2`` (``ros2 run`` only), the
 ament index markers ``PREFIX/share/ament_index/resource_index/packages/<package>`` and
 ``PREFIX/share/<package>/package.xml`` for both ROS packages of this repository (the pip
 route: ``pip install -e .`` installs both Python packages but no ament layout).
@@ -101,7 +102,21 @@ def install(prefix):
         share = os.path.join(prefix, "share", package)
         os.makedirs(share, exist_ok=True)
         shutil.copy(_PACKAGE_XML[package], os.path.join(share, "package.xml"))
+    install_ros2_command(prefix)
     install_underlay_scripts(prefix)
+
+
+def install_ros2_command(prefix):
+    """PREFIX/bin/ros2: the minimal ``ros2`` (ros2 run only) of the pip environment. Written
+    here, not as a console script of setup.py: setup.cfg's ``[develop] script_dir`` (the
+    ament layout's lib/<package>) sends console scripts there with the legacy develop
+    install of older pips (23.0, Debian's), and to bin/ with PEP 660 editables (23.2)."""
+    path = os.path.join(prefix, "bin", "ros2")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as fh:
+        fh.write(_LAUNCHER.replace("ros2 run {package} {name}", "ros2 (ros2 run only)").format(
+            python=sys.executable, module="snake_glider_sim.ros2_run", function="main"))
+    os.chmod(path, os.stat(path).st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
 
 
 if __name__ == "__main__":

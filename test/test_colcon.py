@@ -177,7 +177,8 @@ def test_colcon_workspace_builds_all_packages_and_glides(tmp_path):
     assert where[0].startswith(f"{inst}/snake_glider_msgs/{site}/"), where
     assert where[1].startswith(f"{inst}/snake_glider_sim/{site}/"), where
     assert where[2].startswith(f"{inst}/snake_glider_control/{site}/"), where
-    assert where[3] == str(underlay / "bin" / "ros2")
+    assert where[3] == str(underlay / "bin" / "ros2")  # (make setup writes it, any pip)
+    assert not (underlay / "lib" / "snake_glider_sim" / "ros2").exists()
     assert where[4].split(":") == [str(inst / "snake_glider_control"),
                                    str(inst / "snake_glider_sim"),
                                    str(inst / "snake_glider_msgs"), str(underlay)]
