@@ -97,7 +97,13 @@ def test_bad_commands_are_refused_counted_and_logged_once(tmp_path):
         for kind in bad:
             assert int(counts[kind]) >= 5, (kind, counts)
         assert int(counts["accepted"]) >= 1
-        assert diags[-1].status[0].level == b"\x01"  # WARN (level is a byte)
+        # WARN for the refusals (level is a byte); ERROR if the uncontrolled chain toppled
+        # meanwhile (a slow machine: the test then outlasts the fixed point's instability)
+        st = diags[-1].status[0]
+        if counts["status"] == "diverged":
+            assert st.level == b"\x02" and st.message.startswith("diverged"), st
+        else:
+            assert st.level == b"\x01" and "commands refused or clamped" in st.message, st
     finally:
         mon.close()
         assert stop(sim) == 0
