@@ -141,6 +141,7 @@ def call_service(mon, srv_type, name, request, timeout=60):
     ex = executor(mon)
     ex.spin_until_future_complete(future, timeout_sec=timeout)
     ex.remove_node(mon.node)
+    mon.node.destroy_client(client)
     assert future.done(), f"{name} did not answer"
     return future.result()
 

@@ -27,7 +27,7 @@ import pytest
 
 from ros_helpers import (REPO, Monitor, bag_mcap, new_domain, published_count, ros_env, start,
                          stamp, stop)
-from ros_helpers import executor as _executor, spin_for as _spin_for
+from ros_helpers import call_service, spin_for as _spin_for
 
 NS = 1_000_000_000
 
@@ -43,15 +43,7 @@ def _wait_for(path, text, timeout):
 
 
 def _call(mon, srv_type, name, request, timeout=60):
-    client = mon.node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), name
-    future = client.call_async(request)
-    ex = _executor(mon)
-    ex.spin_until_future_complete(future, timeout_sec=timeout)
-    ex.remove_node(mon.node)
-    mon.node.destroy_client(client)
-    assert future.done(), f"{name} did not answer"
-    return future.result()
+    return call_service(mon, srv_type, name, request, timeout)
 
 
 def _wait_subscribers(mon, pub, count, timeout=60):

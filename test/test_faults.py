@@ -13,7 +13,7 @@ import pytest
 
 from ros_helpers import (REPO, Monitor, bag_mcap, new_domain, published_count, ros_env, start,
                          stamp, stop)
-from ros_helpers import executor as _executor, spin_for as _spin_for
+from ros_helpers import call_service, executor as _executor, spin_for as _spin_for
 
 pytestmark = pytest.mark.ros
 
@@ -21,15 +21,7 @@ pytestmark = pytest.mark.ros
 
 
 def _call(mon, srv_type, name, request, timeout=30):
-    client = mon.node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=timeout), name
-    future = client.call_async(request)
-    ex = _executor(mon)
-    ex.spin_until_future_complete(future, timeout_sec=timeout)
-    ex.remove_node(mon.node)
-    mon.node.destroy_client(client)
-    assert future.done(), f"{name} did not answer"
-    return future.result()
+    return call_service(mon, srv_type, name, request, timeout)
 
 
 def test_bad_commands_are_refused_counted_and_logged_once(tmp_path):
