@@ -210,6 +210,12 @@ def test_namespaced_robot_records_and_replays(tmp_path):
                        env=ros_env(0), timeout=300, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert f"{published_count(sim_log)} states" in r.stdout
+    # the robot's own URDF (frames prefixed robot1/) drives the robot model: no warning
+    assert "robot model" not in r.stderr, r.stderr
+    import rerun.chunk as rc
+
+    frames = {str(c.entity_path) for c in rc.RrdReader(str(tmp_path / "ns.rrd")).store().stream()}
+    assert {"/robot/tf/robot1/base_link", "/robot/tf/robot1/link_2"} <= frames, sorted(frames)
 
 
 def spin_until_count(mon, items, count, timeout):

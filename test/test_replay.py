@@ -165,3 +165,127 @@ def test_metadata_yaml_that_lies_is_not_followed(tmp_path):
         assert r.returncode == 0 and "Traceback" not in r.stderr, (paths, r.stderr)
         assert r.stdout.split("->")[0] == run_replay(EXAMPLE_MCAP, "--output", str(
             tmp_path / f"ref{i}.rrd")).stdout.split("->")[0], paths  # every state once
+
+
+# ------------------------------------------------------------------ the robot model (URDF)
+def _rotation(q):
+    """Rotation matrix of a unit quaternion (x, y, z, w), written out here (not the code's)."""
+    import numpy as np
+
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _rrd_columns(rrd, prefix):
+    """{entity: [(sim time ns or None, {component: first instance})]} of the entities under
+    ``prefix``, read with Rerun's own reader."""
+    import rerun.chunk as rc
+
+    out = {}
+    for chunk in rc.RrdReader(rrd).store().stream():
+        path = str(chunk.entity_path)
+        if not path.startswith(prefix):
+            continue
+        rb = chunk.to_record_batch()
+        names = [n for n in rb.schema.names if ":" in n]
+        times = (rb.column("sim_time").cast("int64").to_pylist()
+                 if "sim_time" in rb.schema.names else [None] * rb.num_rows)
+        cols = {n: rb.column(n).to_pylist() for n in names}
+        for i, t in enumerate(times):
+            row = {n: cols[n][i][0] for n in names if cols[n][i]}
+            out.setdefault(path, []).append((t, row))
+    return out
+
+
+def test_replay_draws_the_recorded_urdf_driven_by_the_states(tmp_path):
+    """The replay logs the recording's robot_description with Rerun's URDF loader and moves
+    it with each state: the boxes are the URDF's (parsed here by yourdfpy), and the link
+    frames composed from the logged transforms (quaternions multiplied out here) sit at the
+    recorded ChainState's link points (read with mcap_ros2, not the code's reader)."""
+    import io
+
+    import numpy as np
+    import yourdfpy
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = tmp_path / "example.rrd"
+    r = run_replay(EXAMPLE, "--output", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "robot model" not in r.stderr  # the recording has a usable robot_description
+    states, urdf_text = {}, None
+    with open(EXAMPLE_MCAP, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(
+                topics=["/state", "/robot_description"]):
+            if channel.topic == "/state":
+                states[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = msg
+            else:
+                urdf_text = msg.data
+    robot = yourdfpy.URDF.load(io.StringIO(urdf_text), load_meshes=False,
+                               build_collision_scene_graph=False)
+    cols = _rrd_columns(str(out), "/robot")
+    n = next(iter(states.values())).n_links
+    for k in range(1, n + 1):
+        geometry = [c for e, rows in cols.items() if e.endswith(f"link_{k}/visual_0")
+                    for _, c in rows]
+        merged = {key: v for c in geometry for key, v in c.items()}
+        assert merged["CoordinateFrame:frame"] == f"link_{k}"
+        box = robot.link_map[f"link_{k}"].visuals[0].geometry.box.size
+        np.testing.assert_allclose(2 * np.array(merged["Boxes3D:half_sizes"]), box, rtol=1e-6)
+        origin = robot.link_map[f"link_{k}"].visuals[0].origin[:3, 3]
+        np.testing.assert_allclose(merged["InstancePoses3D:translations"], origin, atol=1e-7)
+    # the URDF's joints at rest (static, logged by the loader), base_link -> link_1 among them
+    static = {(c["Transform3D:parent_frame"], c["Transform3D:child_frame"]): c
+              for _, c in cols["/robot/tf_static"]}
+    assert static[("base_link", "link_1")]["Transform3D:translation"] == [0.0, 0.0, 0.0]
+    base = dict(cols["/robot/tf/base_link"])
+    joints = [dict(cols[f"/robot/tf/link_{k}"]) for k in range(2, n + 1)]
+    assert set(base) == set(states) and all(set(j) == set(states) for j in joints)
+    # Rerun stores float32: |coordinates| <= 40 m in this glide round to <= 40 * 6e-8 =
+    # 2.4e-6 m, rotations to ~1e-7 rad over <= 0.7 m of chain: 1e-5 m is 4x that.
+    worst = 0.0
+    for t, msg in states.items():
+        assert base[t]["Transform3D:parent_frame"] == "tf#/world"
+        R = _rotation(base[t]["Transform3D:quaternion"])
+        p = np.array(base[t]["Transform3D:translation"], dtype=float)
+        points = [p]
+        for k, j in enumerate(joints, start=2):
+            row = j[t]
+            assert (row["Transform3D:parent_frame"], row["Transform3D:child_frame"]) == \
+                (f"link_{k - 1}", f"link_{k}")
+            p = p + R @ np.array(row["Transform3D:translation"], dtype=float)
+            R = R @ _rotation(row["Transform3D:quaternion"])
+            points.append(p)
+        expected = np.array([[q.x, q.y, q.z] for q in msg.link_points[:n]])
+        worst = max(worst, float(np.abs(np.array(points) - expected).max()))
+    assert worst < 1e-5, worst
+
+
+def test_robot_model_without_a_usable_description_draws_the_models_urdf():
+    """A recording without robot_description (made before it existed, or of the states
+    only) gets the model library's URDF; one with a robot_description that is not a URDF of
+    the state's joints gets it too, with a warning naming why; a state the library has no
+    model for gets no robot model, with a warning."""
+    from snake_glider_sim.nodes import replay
+    from snake_glider_sim.nodes.bag import read_states
+
+    states, _, _ = read_states(EXAMPLE)
+    warnings = []
+    assert replay.robot_model([], states[0], warnings).joint_names == ("joint_1", "joint_2")
+    assert warnings == []  # a recording of the states only: nothing to warn about
+    for descriptions, why in ((["<robot name='x'><link name='a'/></robot>"],
+                               "no revolute joint joint_1"),
+                              (["<not a urdf"], "not a URDF"),
+                              (["\x00" * 100], "not a URDF")):
+        warnings = []
+        model = replay.robot_model(descriptions, states[0], warnings)
+        assert model is not None and model.joint_names == ("joint_1", "joint_2")
+        assert len(warnings) == 1 and why in warnings[0] and "n = 3" in warnings[0], warnings
+    bad = states[0]
+    bad.n_links = 1
+    warnings = []
+    assert replay.robot_model([], bad, warnings) is None
+    assert len(warnings) == 1 and warnings[0].startswith("robot model not drawn: ")

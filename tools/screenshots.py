@@ -8,7 +8,8 @@ with the rerun binary on 127.0.0.1 (``rerun --serve-web``), opens the web viewer
 Chromium (Debian's ``/usr/bin/chromium``, driven by Playwright; WebGL rendered in software by
 SwiftShader), waits until the chain is drawn and saves a PNG. The check that the chain is
 visible: enough chain-coloured pixels (the links' dorsal orange, ventral cream, sides brown)
-inside the follow view; a shot without them fails the script (exit 1).
+inside the follow view (for the robot model shot: its URDF colours, orange and green); a shot
+without them fails the script (exit 1).
 
 Needs Chromium and Playwright (not part of ``make setup``):
     apt-get install -y chromium
@@ -41,17 +42,19 @@ SHOTS = [
     ("follow_t1.5s.png", 1.5, "follow", (0.05, 0.05, 0.95, 0.95)),
     ("follow_t3.0s.png", 3.0, "follow", (0.05, 0.05, 0.95, 0.95)),
     ("layout_t2.0s.png", 2.0, "layout", (0.02, 0.08, 0.58, 0.55)),
+    ("robot_t1.5s.png", 1.5, "robot", (0.05, 0.05, 0.95, 0.95)),
 ]
 #: Fraction of the follow view's pixels that must be chain-coloured.
 MIN_CHAIN_FRACTION = 0.002
 LOAD_TIMEOUT_S = 180.0
 
 
-def chain_fraction(png, region):
+def chain_fraction(png, region, robot=False):
     """Fraction of the pixels of ``region`` (fractions of the image) that have the chain's
     colours: warm (red > green > blue), clearly saturated, not dark: the lit and shaded
     dorsal orange, ventral cream and brown sides of the links (the plots, grid, trail and
-    background are grey, blue, green or dark)."""
+    background are grey, blue, green or dark). With ``robot``, the URDF's colours
+    (robot_description: an orange head link, green body links): warm or clearly green."""
     import numpy as np
     from PIL import Image
 
@@ -61,6 +64,8 @@ def chain_fraction(png, region):
     sub = img[int(y0 * h):int(y1 * h), int(x0 * w):int(x1 * w)]
     r, g, b = sub[..., 0], sub[..., 1], sub[..., 2]
     warm = (r > g) & (g > b) & (r - b > 50) & (r > 90)
+    if robot:
+        warm |= (g > r + 30) & (g > b + 20) & (g > 80)
     return float(warm.mean())
 
 
@@ -79,7 +84,7 @@ def rerun_env():
         REPO, "build", "rerun_home")))
 
 
-def write_rrd(states, t_s, layout, path):
+def write_rrd(states, t_s, layout, path, descriptions=()):
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -88,20 +93,21 @@ def write_rrd(states, t_s, layout, path):
     upto = [m for m in states if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
             <= t_s + 1e-9]
     panels = [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed")]
-    if layout == "follow":
-        bp = rrb.Blueprint(replay.follow_view(), *panels,
+    if layout in ("follow", "robot"):
+        view = replay.follow_view() if layout == "follow" else replay.robot_view()
+        bp = rrb.Blueprint(view, *panels,
                            rrb.TimePanel(state="collapsed", play_state="following"))
     else:
         bp = replay.blueprint(*panels, rrb.TimePanel(state="collapsed", play_state="following"))
     rec = rr.RecordingStream("snake_glider_replay")
     rec.save(path)
-    replay.log_states(rec, upto, bp)
+    replay.log_states(rec, upto, bp, descriptions=list(descriptions))
     rec.flush()
     rec.disconnect()
     return len(upto)
 
 
-def shoot(browser, rrd, png, region, log):
+def shoot(browser, rrd, png, region, log, robot=False):
     """Serve ``rrd``, open the web viewer, wait for the chain, save ``png``; returns the
     chain-pixel fraction of the follow view."""
     from snake_glider_sim.nodes.processes import stop_group
@@ -131,7 +137,7 @@ def shoot(browser, rrd, png, region, log):
             while time.monotonic() < deadline:
                 time.sleep(5.0)
                 page.screenshot(path=png)
-                frac = chain_fraction(png, region)
+                frac = chain_fraction(png, region, robot)
                 if frac >= MIN_CHAIN_FRACTION:
                     seen += 1
                     if seen >= 2:  # drawn, and settled for one more round
@@ -166,9 +172,11 @@ def main(argv=None):
               "'.venv/bin/pip install -r requirements-screenshots.txt'", file=sys.stderr)
         return 2
     from snake_glider_sim.nodes.bag import ReplayError, read_states
+    from snake_glider_sim.nodes.replay import robot_descriptions
 
     try:
         states, _, warnings = read_states(args.bag)
+        descriptions = robot_descriptions(args.bag, warnings)
     except ReplayError as exc:
         print(f"screenshots: error: {exc}", file=sys.stderr)
         return 2
@@ -182,10 +190,10 @@ def main(argv=None):
             try:
                 for name, t_s, layout, region in shots:
                     rrd = os.path.join(tmp, name.replace(".png", ".rrd"))
-                    n = write_rrd(states, t_s, layout, rrd)
+                    n = write_rrd(states, t_s, layout, rrd, descriptions)
                     png = os.path.join(args.out, name)
                     t0 = time.monotonic()
-                    frac = shoot(browser, rrd, png, region, log)
+                    frac = shoot(browser, rrd, png, region, log, robot=layout == "robot")
                     ok = frac >= MIN_CHAIN_FRACTION
                     print(f"screenshots: {png}: t = {t_s:g} s ({n} states), {layout}, chain "
                           f"pixels {100 * frac:.2f} % of the follow view "

@@ -16,6 +16,10 @@ recording has the heading controller's ``heading_status``, its goal (``world/gli
 heading_goal``, a horizontal arrow from the centre of mass, and ``plots/heading/goal``) and
 error (``plots/heading/error``), with a blueprint that lays out the views (``blueprint()``: a
 3D view following the chain, a world view, the plots).
+With the recording's ``robot_description`` (or, for a recording without one, the model's URDF
+for its n), the robot model is drawn as ROS tools draw it: Rerun's URDF loader
+logs it under ``robot/``, each state moves its frames (``robot/tf/*``: ``base_link`` in
+``world``, every joint at its angle), and a tab beside the follow view shows it.
 Bad files (missing, empty, truncated, not MCAP, no snake_glider state) give a one-line error;
 chunks whose CRC does not match (or that do not decompress) are skipped and counted in a
 warning; states that are not consistent, finite, within bag.MAX_POSITION_M or with plain joint
@@ -62,6 +66,16 @@ GOAL_ARROW_M = 0.3
 #: Topic of the heading controller's status (any namespace) and its type.
 HEADING_STATUS_TOPIC = "heading_status"
 HEADING_STATUS = "snake_glider_msgs/msg/HeadingStatus"
+#: Entity of the inertial frame (Z up); its Rerun frame ``tf#/world`` is the parent of the
+#: robot model's root link.
+WORLD_ENTITY = "world"
+#: Entity under which the robot model (the recording's URDF) is logged: its visuals under
+#: ``robot/<robot name>/visual_geometries``, its frames' transforms under ``robot/tf``.
+ROBOT_ENTITY = "robot"
+#: Topic of the URDF (any namespace), and the longest text used (the simulator's, n = 1000:
+#: about 1 MB).
+ROBOT_DESCRIPTION_TOPIC = "robot_description"
+MAX_DESCRIPTION_BYTES = 8 << 20
 
 
 class Unwrap:
@@ -123,6 +137,25 @@ def follow_view(name="chain (follows the centre of mass)"):
         line_grid=rrb.LineGrid3D(visible=True, spacing=0.1))
 
 
+def robot_view(name="robot model (URDF of robot_description)"):
+    """A 3D view of the robot model (``RobotModel``) that follows the centre of mass as the
+    follow view does, with the same eye: its origin is FOLLOW_FRAME and so is its target
+    frame (``tf#/world/glider``; the model's frames hang from ``tf#/world``, and without an
+    explicit target Rerun 0.41 draws nothing of them). The URDF's visual geometries only
+    (its collision boxes are the same), drawn solid."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    return rrb.Spatial3DView(
+        origin=FOLLOW_FRAME, name=name,
+        contents=[f"+ /{ROBOT_ENTITY}/**", f"- /{ROBOT_ENTITY}/**/collision_geometries/**"],
+        spatial_information=rrb.archetypes.SpatialInformation(target_frame=f"tf#/{FOLLOW_FRAME}"),
+        defaults=[rr.Boxes3D.from_fields(fill_mode="solid")],
+        eye_controls=rrb.EyeControls3D(position=FOLLOW_EYE_M, look_target=(0.0, 0.0, 0.0),
+                                       eye_up=(0.0, 0.0, 1.0)),
+        line_grid=rrb.LineGrid3D(visible=True, spacing=0.1))
+
+
 def world_view(name="world: trajectory and ground"):
     import rerun.blueprint as rrb
 
@@ -142,14 +175,16 @@ def plot_views():
     ]
 
 
-def blueprint(*parts, collapse_panels=False):
+def blueprint(*parts, collapse_panels=False, robot=False):
     """The default layout: the follow view and the world view on the left, the plots on
-    the right; ``parts`` (panel settings, e.g. rrb.TimePanel(...)) are added."""
+    the right; with ``robot``, the robot view is a tab beside the follow view; ``parts``
+    (panel settings, e.g. rrb.TimePanel(...)) are added."""
     import rerun.blueprint as rrb
 
+    top = rrb.Tabs(follow_view(), robot_view(), active_tab=0) if robot else follow_view()
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(follow_view(), world_view(), row_shares=[3, 2]),
+            rrb.Vertical(top, world_view(), row_shares=[3, 2]),
             rrb.Vertical(*plot_views()),
             column_shares=[3, 2]),
         *parts, collapse_panels=collapse_panels)
@@ -159,7 +194,7 @@ def send_blueprint(rec, bp=None):
     """Send the layout (default: ``blueprint()``) and the static data of a recording (Z up)."""
     import rerun as rr
 
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(WORLD_ENTITY, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     from . import viz
 
     for path, rgb in (("plots/heading/heading", viz.TRAIL_RGB), ("plots/heading/goal",
@@ -283,16 +318,16 @@ def log_heading_status(rec, msg, unwrap=None):
     rec.log("plots/heading/error", rr.Scalars(err))
 
 
-def heading_statuses(path, warnings=None):
-    """The finite HeadingStatus messages of a recording (topic ``heading_status`` in any
-    namespace), in file order; [] when it has none. Damage is a warning, never an error:
-    the states are the recording, the status an extra."""
+def _extra_messages(path, topic, type_name, accept, warnings, what):
+    """The messages of type ``type_name`` (CDR) on ``topic`` in any namespace of a recording,
+    in file order, for which ``accept(msg)`` is true; [] when it has none. Damage is a
+    warning (``what`` not read: ...), never an error: the states are the recording, the
+    rest extras."""
     from mcap.records import Channel, Message, Schema
     from mcap_ros2.decoder import DecoderFactory
 
     from . import bag
 
-    warnings = [] if warnings is None else warnings
     out, factory = [], DecoderFactory()
     try:
         for file in bag.bag_files(path, []):
@@ -302,9 +337,9 @@ def heading_statuses(path, warnings=None):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
                     schema = schemas.get(record.schema_id)
-                    if (record.topic == HEADING_STATUS_TOPIC or record.topic.endswith(
-                            "/" + HEADING_STATUS_TOPIC)) and schema is not None and \
-                            schema.name == HEADING_STATUS and record.message_encoding == "cdr":
+                    if (record.topic == topic or record.topic.endswith("/" + topic)) and \
+                            schema is not None and schema.name == type_name and \
+                            record.message_encoding == "cdr":
                         channels[record.id] = schema
                 elif isinstance(record, Message) and record.channel_id in channels:
                     schema = channels[record.channel_id]
@@ -313,39 +348,159 @@ def heading_statuses(path, warnings=None):
                         if dec is None:
                             dec = decoders[schema.id] = factory.decoder_for("cdr", schema)
                         msg = dec(record.data)
-                        ok = all(math.isfinite(v) for v in (msg.goal_heading, msg.heading_error)) \
-                            and msg.header.stamp.sec >= 0
+                        ok = accept(msg)
                     except Exception:  # noqa: BLE001  (the file's fault)
                         ok = False
                     if ok:
                         out.append(msg)
     except ReplayError as exc:
-        warnings.append(f"heading status not read: {exc}")
+        warnings.append(f"{what} not read: {exc}")
     return out
 
 
-def log_states(rec, states, bp=None, statuses=()):
+def heading_statuses(path, warnings=None):
+    """The finite HeadingStatus messages of a recording (topic ``heading_status`` in any
+    namespace), in file order; [] when it has none. Damage is a warning, never an error."""
+    return _extra_messages(
+        path, HEADING_STATUS_TOPIC, HEADING_STATUS,
+        lambda msg: all(math.isfinite(v) for v in (msg.goal_heading, msg.heading_error))
+        and msg.header.stamp.sec >= 0, [] if warnings is None else warnings, "heading status")
+
+
+def robot_descriptions(path, warnings=None):
+    """The URDF texts of a recording (std_msgs/String on ``robot_description`` in any
+    namespace, what the simulator publishes; see ``robot_model``), in file order; texts over
+    MAX_DESCRIPTION_BYTES are left out. Damage is a warning, never an error."""
+    msgs = _extra_messages(
+        path, ROBOT_DESCRIPTION_TOPIC, "std_msgs/msg/String",
+        lambda msg: isinstance(msg.data, str) and len(msg.data) <= MAX_DESCRIPTION_BYTES,
+        [] if warnings is None else warnings, "robot description")
+    return [m.data for m in msgs]
+
+
+class RobotModel:
+    """A URDF drawn in Rerun and driven by ChainStates, the way a ROS tool draws the robot
+    from ``robot_description`` and ``/tf``.
+
+    The URDF is parsed by Rerun's own loader (``rerun.urdf.UrdfTree``); its visuals are
+    logged under ``ROBOT_ENTITY`` (static), and each state moves it: the root link (the
+    URDF's ``base_link``) placed at the head with the body's orientation, relative to the
+    entity frame of ``world`` (``tf#/world``), and every joint of the state turned to its
+    angle by the URDF joint's own transform (``UrdfJoint.compute_transform``), one entity per
+    frame under ``ROBOT_ENTITY/tf``. Raises ValueError (one line) when the text is not a
+    URDF or lacks a joint of ``joint_names``."""
+
+    def __init__(self, urdf_text, joint_names):
+        import tempfile
+
+        from rerun.urdf import UrdfTree
+
+        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="snake_glider_")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(urdf_text)
+            try:
+                self.tree = UrdfTree.from_file_path(
+                    path, entity_path_prefix=ROBOT_ENTITY,
+                    static_transform_entity_path=f"{ROBOT_ENTITY}/tf_static")
+            except Exception as exc:  # noqa: BLE001  (the parser's own error, any kind)
+                raise ValueError(f"not a URDF: {quote(exc)}") from None
+        finally:
+            os.unlink(path)
+        from .bag import MAX_LINKS
+
+        count = len(self.tree.joints())
+        if count > MAX_LINKS:  # a small file can name very many links: not a chain's
+            raise ValueError(f"the URDF has {count} joints, more than {MAX_LINKS}")
+        self.joint_names = tuple(joint_names)
+        self.joints = []
+        for name in self.joint_names:
+            joint = self.tree.get_joint_by_name(name)
+            if joint is None or joint.joint_type not in ("revolute", "continuous"):
+                raise ValueError(f"the URDF has no revolute joint {quote(name)}")
+            self.joints.append(joint)
+        self.root = self.tree.root_link().name
+
+    def log_static(self, rec):
+        """The model's geometry and fixed joints."""
+        self.tree.log_urdf_to_recording(rec)
+
+    def drives(self, msg):
+        """Whether ``msg`` (a ChainState) has this model's joints."""
+        return tuple(msg.joint_names) == self.joint_names
+
+    def log_state(self, rec, msg):
+        """Place and shape the model as ``msg`` says (at the time set for it)."""
+        import rerun as rr
+
+        p, o = msg.head_position, msg.orientation
+        rec.log(f"{ROBOT_ENTITY}/tf/{self.root}", rr.Transform3D(
+            translation=[p.x, p.y, p.z], quaternion=rr.Quaternion(xyzw=[o.x, o.y, o.z, o.w]),
+            parent_frame=f"tf#/{WORLD_ENTITY}", child_frame=self.root))
+        for joint, q in zip(self.joints, msg.joint_position):
+            rec.log(f"{ROBOT_ENTITY}/tf/{joint.child_link}",
+                    joint.compute_transform(float(q), clamp=False))
+
+
+def robot_model(descriptions, state, warnings=None):
+    """The RobotModel for ``state`` (a ChainState): the first of ``descriptions`` (URDF
+    texts of the recording) that parses and has the state's joints, or else the URDF of the
+    model library for the state's n_links (a recording without ``robot_description``; with
+    a warning when it had one that is not usable); None (with a warning) when neither can be
+    had."""
+    from snake_glider_sim.model import robot_description as rd
+    from snake_glider_sim.model.chain import ChainModel
+
+    warnings = [] if warnings is None else warnings
+    names = list(state.joint_names)
+    problems = []
+    for text in descriptions:
+        try:
+            return RobotModel(text, names)
+        except ValueError as exc:
+            problems.append(str(exc))
+    try:
+        model = RobotModel(rd.urdf(ChainModel(int(state.n_links), backend="reference")),
+                           names)
+    except Exception as exc:  # noqa: BLE001  (a state the library has no model for)
+        warnings.append(f"robot model not drawn: {quote(exc)}")
+        return None
+    if problems:  # (none at all: a recording of the states only, nothing to say)
+        warnings.append(f"robot model: the recording's robot_description is not usable "
+                        f"({quote(problems[0])}); drawing the model's URDF for n = "
+                        f"{state.n_links}")
+    return model
+
+
+def log_states(rec, states, bp=None, statuses=(), descriptions=None, warnings=None):
     """Blueprint, the ground under the whole recording (static), then every state (and
     every heading status of ``statuses``).
 
     ``states`` is a list, or a callable returning a fresh iterator over them (so that a long
     recording is streamed twice, for the ground's extent and for the states, rather than
-    held in memory)."""
+    held in memory). With ``descriptions`` (the recording's URDF texts, a list, maybe
+    empty) the robot model of the first state is drawn too (``robot_model``), driven by the
+    states with its joints; ``warnings`` (a list) gets what ``robot_model`` says."""
     from . import viz
 
     again = states if callable(states) else (lambda: iter(states))
-    send_blueprint(rec, bp)
     lo = hi = z_min = None
+    robot = None
     for msg in again():
         p = viz.chain_points(msg)
+        if lo is None and descriptions is not None:
+            robot = robot_model(descriptions, msg, warnings)
         lo = p[:, :2].min(0) if lo is None else np.minimum(lo, p[:, :2].min(0))
         hi = p[:, :2].max(0) if hi is None else np.maximum(hi, p[:, :2].max(0))
         z_min = float(p[:, 2].min()) if z_min is None else min(z_min, float(p[:, 2].min()))
+    send_blueprint(rec, bp if bp is not None else blueprint(robot=robot is not None))
     trail = []
     if lo is not None:
         level = viz.ground_level(z_min)
         log_ground(rec, lo, hi, level, static=True)
         trail = Trail(fixed_level_m=level)
+    if robot is not None:
+        robot.log_static(rec)
     # The statuses interleaved with the states in time order (a viewer streaming the file
     # shows both as they come), the goal plotted on the heading's turn (one Unwrap for both).
     statuses = sorted(statuses, key=_stamp_s)
@@ -357,6 +512,8 @@ def log_states(rec, states, bp=None, statuses=()):
             log_heading_status(rec, statuses[k], unwrap)
             k += 1
         log_state(rec, msg, trail)
+        if robot is not None and robot.drives(msg):
+            robot.log_state(rec, msg)
         while k < len(statuses) and _stamp_s(statuses[k]) <= t + 1e-9:
             log_heading_status(rec, statuses[k], unwrap)
             k += 1
@@ -506,13 +663,15 @@ def mcap_to_rrd(mcap_path, rrd_path, topic=None):
     last = [None]
     status_warnings = []
     statuses = heading_statuses(mcap_path, status_warnings)
+    descriptions = robot_descriptions(mcap_path, status_warnings)
     writer = _RrdWriter(rrd_path)
     rec = None
     try:
         rec = rr.RecordingStream("snake_glider_replay")
         rec.save(writer.fifo)
         writer.start()
-        log_states(rec, states, statuses=statuses)
+        log_states(rec, states, statuses=statuses, descriptions=descriptions,
+                   warnings=status_warnings)
         rec.flush()
         rec.disconnect()
         rec = None
