@@ -511,11 +511,11 @@ class HeadingNode(ControllerNode):
         msg.frequency_hz = float(getattr(st, "frequency_hz", 0.0))
         msg.long_way = bool(st.long_way)
         msg.blocked = bool(st.blocked)
-        self.status_pub.publish(msg)
         now = (msg.long_way, msg.blocked)
-        if now != self._reported:
+        if now != self._reported:  # (logged first: whoever sees the status finds the line)
             self._reported = now
             self._log_reach(st)
+        self.status_pub.publish(msg)
 
     def _turn_words(self):
         """The directions ('left', 'right') that law undulation has no input for."""
