@@ -22,6 +22,7 @@ from rclpy.node import Node  # noqa: E402
 from snake_glider_msgs.msg import ChainState, JointCommand  # noqa: E402
 
 from snake_glider_sim.model.chain import body_from_inertial  # noqa: E402
+from snake_glider_sim.model.joint_trajectory import MAX_POINTS as MAX_TRAJECTORY_POINTS  # noqa: E402,E501
 from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveGait,  # noqa: E402
                                     lqr_controller, torque_undulation_controller)
 
@@ -190,7 +191,12 @@ class ControllerNode(Node):
         xw = values[self._state_index]
         if not np.all(np.isfinite(xw)):
             return self._refuse("state", "state contains NaN or infinite values")
-        arrays = self.values(sec + nanosec * 1e-9, air_relative(xw[:-3], xw[-3:]))
+        self.publish_command(sec, nanosec, sec + nanosec * 1e-9, air_relative(xw[:-3], xw[-3:]))
+
+    def publish_command(self, sec, nanosec, t, x):
+        """The law's command for the state ``x`` (air-relative) at time ``t`` (s), stamped
+        (sec, nanosec), published (a non-finite one refused)."""
+        arrays = self.values(t, x)
         if not all(np.all(np.isfinite(a)) for a in arrays):
             return self._refuse("law", "the law gives a non-finite command for this state")
         self.pub.publish(self._encoder.encode(sec, nanosec, *arrays))
@@ -198,14 +204,6 @@ class ControllerNode(Node):
 
     def after_command(self, sec, nanosec):
         """Called after each command (stamp sec, nanosec) is published; a law's own topics."""
-
-    def fill(self, cmd, t, x):
-        """Set the command's value arrays from the law at (t, x)."""
-        arrays = [a.tolist() for a in self.values(t, x)]
-        if self.mode == JointCommand.MODE_EFFORT:
-            cmd.effort = arrays[0]
-        else:
-            cmd.position, cmd.velocity, cmd.acceleration = arrays
 
     def _on_state(self, msg):
         if msg.status != ChainState.STATUS_RUNNING:
@@ -226,25 +224,16 @@ class ControllerNode(Node):
             except (ModelInputError, ValueError, np.linalg.LinAlgError) as exc:
                 return self._refuse("law", f"cannot build the law for n_links={n}: {exc}")
         t = common.msg_to_time(msg.header.stamp)
-        cmd = JointCommand()
-        cmd.header.stamp = msg.header.stamp
-        cmd.mode = self.mode
-        cmd.joint_names = list(self.model.joint_names)
         try:
             # (make_state checks the array lengths against n_links and finiteness)
             w = msg.wind_velocity
             wind = np.array([w.x, w.y, w.z])
             if not np.all(np.isfinite(wind)):
                 raise ModelInputError("wind_velocity contains NaN or infinite values")
-            self.fill(cmd, t, air_relative(common.state_from_msg(self.model, msg), wind))
+            x = air_relative(common.state_from_msg(self.model, msg), wind)
         except ModelInputError as exc:
             return self._refuse("state", str(exc))
-        values = list(cmd.effort) + list(cmd.position) + list(cmd.velocity) + \
-            list(cmd.acceleration)
-        if not np.all(np.isfinite(values)):
-            return self._refuse("law", "the law gives a non-finite command for this state")
-        self.pub.publish(cmd)
-        self.after_command(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        self.publish_command(msg.header.stamp.sec, msg.header.stamp.nanosec, t, x)
 
 
 class LQRNode(ControllerNode):
@@ -302,24 +291,56 @@ class TorqueUndulationNode(LQRNode):
 class KinematicGaitNode(ControllerNode):
     """Equation (7) as position commands (joint angles, rates and accelerations); parameters
     frequency_hz, amplitude_rad, link1_in_wave (applied at run time: the wave is rebuilt, the
-    next command is of the new wave at the state's time)."""
+    next command is of the new wave at the state's time).
+
+    ``command_interface`` ``joint_trajectory`` (default): for each state a
+    trajectory_msgs/JointTrajectory on ``joint_trajectory`` stamped with the state's time,
+    points every ``trajectory_step_s`` from the state's time to ``trajectory_horizon_s``
+    ahead, which the simulator samples at its periods (a late answer costs nothing while the
+    trajectory lasts); its first point is the state's command, so a lockstep glide is the
+    same as with ``joint_command`` (one JointCommand per state)."""
 
     mode = JointCommand.MODE_POSITION
     #: Largest gait frequency the node accepts, Hz (the simulator's passive gait: 0.01..20).
     MAX_FREQUENCY_HZ = 20.0
+    INTERFACES = ("joint_trajectory", "joint_command")
 
     @classmethod
     def rules(cls):
+        restart = "cannot change at run time; restart the controller with the new value"
         return dict(super().rules(), **{
             "frequency_hz": common.ParameterRule(1.6, "travelling-wave frequency, Hz", 0.0,
                                                  cls.MAX_FREQUENCY_HZ, "Hz"),
             "amplitude_rad": common.ParameterRule(float(np.pi / 2), "wave amplitude A, rad "
                                                   "(pi/2 in the paper)", 0.0, float(np.pi),
                                                   "rad"),
-            "link1_in_wave": common.ParameterRule(False, "link 1 takes part in the wave")})
+            "link1_in_wave": common.ParameterRule(False, "link 1 takes part in the wave"),
+            "command_interface": common.ParameterRule(
+                "joint_trajectory", "joint_trajectory (timed points ahead, ros2_control's "
+                "convention) or joint_command (one command per state)",
+                choices=cls.INTERFACES, runtime=restart),
+            "trajectory_horizon_s": common.ParameterRule(
+                0.3, "how far ahead each trajectory reaches, s of sim time", 0.0, 10.0, "s",
+                runtime=restart),
+            "trajectory_step_s": common.ParameterRule(
+                0.05, "time between two trajectory points, s", 0.001, 10.0, "s",
+                runtime=restart)})
 
     def __init__(self):
         super().__init__("kinematic_gait")
+        if self.cfg["command_interface"] == "joint_trajectory":
+            from trajectory_msgs.msg import JointTrajectory
+
+            step, horizon = self.cfg["trajectory_step_s"], self.cfg["trajectory_horizon_s"]
+            count = 1 + int(math.ceil(horizon / step - 1e-9))
+            if count > MAX_TRAJECTORY_POINTS:
+                raise ModelInputError(
+                    f"trajectory_horizon_s / trajectory_step_s gives {count} points per "
+                    f"trajectory, more than {MAX_TRAJECTORY_POINTS}")
+            self.ahead_s = step * np.arange(count)
+            self.trajectory_pub = self.create_publisher(JointTrajectory,
+                                                        common.TRAJECTORY_TOPIC, 10)
+            self._trajectory_encoders = {}
 
     def build(self, model):
         self.gait = self._gait(model, self.cfg)
@@ -333,10 +354,24 @@ class KinematicGaitNode(ControllerNode):
         return law, self._gait(model, cfg)
 
     def values(self, t, x):
-        """Joint angles, rates and accelerations (rad, rad/s, rad/s^2) of eq. (7) at t."""
+        """Joint angles, rates and accelerations (rad, rad/s, rad/s^2) of eq. (7) at t (s)."""
         th, thd, thdd = self.gait(t)
         L = self.model.joint_matrix
         return L @ th, L @ thd, L @ thdd
+
+    def publish_command(self, sec, nanosec, t, x):
+        if self.cfg["command_interface"] == "joint_command":
+            return super().publish_command(sec, nanosec, t, x)
+        # (point by point, the first at t itself: the same numbers as the state's command)
+        arrays = [np.array(a) for a in zip(*(self.values(t + dt, x) for dt in self.ahead_s))]
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            return self._refuse("law", "the law gives a non-finite command for this state")
+        enc = self._trajectory_encoders.get(self.model.n)
+        if enc is None:
+            enc = self._trajectory_encoders[self.model.n] = common.TrajectoryEncoder(
+                self.model.joint_names, self.ahead_s)
+        self.trajectory_pub.publish(enc.encode(sec, nanosec, *arrays))
+        self.after_command(sec, nanosec)
 
 
 class HeadingNode(ControllerNode):

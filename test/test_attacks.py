@@ -491,7 +491,9 @@ def test_state_attacks_on_controllers(tmp_path, controller, min_links):
 
     domain = new_domain()
     log = tmp_path / "ctrl.log"
-    proc = start("snake_glider_control", controller, {}, domain, log)
+    # (the gait's one-command-per-state interface: the state checks come before either)
+    params = {"command_interface": "joint_command"} if controller == "kinematic_gait" else {}
+    proc = start("snake_glider_control", controller, params, domain, log)
     mon = Monitor(domain)
     commands = []
     mon.node.create_subscription(JointCommand, "joint_command", commands.append, 100)

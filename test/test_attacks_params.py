@@ -275,6 +275,13 @@ STARTUP_ATTACKS = [
     ("kinematic_gait", ["-p", "amplitude_rad:=1e300"], "amplitude_rad must be a number in 0..3.14159 rad"),
     ("kinematic_gait", ["-p", "link1_in_wave:=maybe"], "link1_in_wave must be true or false"),
     ("kinematic_gait", ["-p", "n_links:=1"], "n_links must be 0 (from the state) or an integer in 2..100"),
+    ("kinematic_gait", ["-p", "command_interface:=joint_torque"],
+     "command_interface must be one of"),
+    ("kinematic_gait", ["-p", "trajectory_step_s:=0.0"], "trajectory_step_s must be a number in"),
+    ("kinematic_gait", ["-p", "trajectory_horizon_s:=1e300"],
+     "trajectory_horizon_s must be a number in 0..10 s"),
+    ("kinematic_gait", ["-p", "trajectory_horizon_s:=10.0", "-p", "trajectory_step_s:=0.001"],
+     "gives 10001 points per trajectory, more than 1000"),
     ("lqr", ["-p", f"n_links:={BIG}"], "n_links must be 0 (from the state) or an integer in 3..100"),
     ("lqr", ["-p", "n_links:=-0.0"], "n_links must be 0 (from the state) or an integer in 3..100"),
     ("lqr", ["-p", "n_links:=1e300"], "n_links must be 0 (from the state) or an integer"),
@@ -474,7 +481,7 @@ GAIT_RUNTIME_ATTACKS = [
 
 @pytest.mark.ros
 def test_kinematic_gait_parameters_at_run_time(tmp_path):
-    c = _Controller("kinematic_gait", {}, tmp_path)
+    c = _Controller("kinematic_gait", {"command_interface": "joint_command"}, tmp_path)
     model = ChainModel(3)
     L = model.joint_matrix
 

@@ -27,13 +27,35 @@ NODE = textwrap.dedent("""
 
     CALLBACK_S = float(sys.argv[1])   # < 0: a callback that never returns
     START_S = float(sys.argv[2])      # time spent building the node
+    # how: "python" (a loop), "ctypes" (in a Python callback called from C, as llvmlite's
+    # object cache is while Numba compiles: ctypes swallows an exception raised there), or
+    # "ctypes-fail" (then fail, as Numba did: "no compiled object yet")
+    HOW = sys.argv[3]
+
+    def busy_for(seconds):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            pass
 
     class Busy(Node):
         def __init__(self):
             print("building", flush=True)
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < START_S:
-                pass
+            if HOW == "python":
+                busy_for(START_S)
+            else:
+                import ctypes
+
+                @ctypes.CFUNCTYPE(None)
+                def from_c():
+                    busy_for(START_S)
+                # (a C function that calls back: qsort of two elements, one comparison)
+                libc = ctypes.CDLL(None)
+                compare = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)(
+                    lambda a, b: (from_c(), 0)[1])
+                pair = (ctypes.c_int * 2)(2, 1)
+                libc.qsort(pair, 2, ctypes.sizeof(ctypes.c_int), compare)
+                if HOW == "ctypes-fail":
+                    raise RuntimeError("no compiled object yet")
             super().__init__("busy")
             self.create_timer(0.01, self.tick)
             print("spinning", flush=True)
@@ -52,8 +74,8 @@ NODE = textwrap.dedent("""
 """)
 
 
-def _start(callback_s, start_s=0.0):
-    return subprocess.Popen([sys.executable, "-c", NODE, str(callback_s), str(start_s)],
+def _start(callback_s, start_s=0.0, how="python"):
+    return subprocess.Popen([sys.executable, "-c", NODE, str(callback_s), str(start_s), how],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=ros_env(new_domain()), cwd=REPO)
 
@@ -107,9 +129,13 @@ def test_a_second_sigint_interrupts_a_callback_that_does_not_return():
     assert "Traceback" not in err, err[-2000:]
 
 
+@pytest.mark.parametrize("how", ["python", "ctypes", "ctypes-fail"])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_a_signal_during_start_up_stops_with_one_line(sig):
-    proc = _start(0.0, start_s=60.0)
+def test_a_signal_during_start_up_stops_with_one_line(sig, how):
+    """Also when the signal's exception is lost in a ctypes callback (fresh-clone CI: SIGTERM
+    while Numba compiled, inside llvmlite's object-cache callback; ctypes printed and dropped
+    it, Numba then failed with its own error: a traceback and exit 1)."""
+    proc = _start(0.0, start_s=60.0, how=how)
     _wait_for_line(proc, "building")  # (rclpy initialised, the node being built)
     proc.send_signal(sig)
     rc, lines, err = _finish(proc, timeout=30)

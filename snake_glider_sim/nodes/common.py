@@ -25,6 +25,8 @@ os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE", FASTDDS_PROFILE)
 #: diagnostic_aggregator listen exactly there.
 STATE_TOPIC = "state"
 COMMAND_TOPIC = "joint_command"
+#: Position mode's timed commands (trajectory_msgs/JointTrajectory, ros2_control's convention).
+TRAJECTORY_TOPIC = "joint_trajectory"
 JOINT_STATES_TOPIC = "joint_states"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 CLOCK_TOPIC = "/clock"
@@ -195,20 +197,36 @@ class SignalPolicy:
     wherever the main thread is, inside a callback or the executor's bookkeeping: a state
     published but neither logged nor counted (seen: a live Rerun log one row longer than the
     count), a bag message half written. A second signal while spinning raises, for a
-    callback that does not return."""
+    callback that does not return.
+
+    The exception of a start-up signal can be lost on its way: raised inside a ctypes
+    callback (llvmlite's object cache, while Numba compiles) it is printed and ignored, and
+    the compilation then fails with an error of its own or goes on. ``startup_signal`` keeps
+    the first signal, so run_node still stops with the one line."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self):
         self.spinning = False
         self.received = 0
+        self.startup_signal = None  # (an Interrupted: the first signal before spinning)
 
     def install(self):
         for s in self.SIGNALS:
             signal.signal(s, self)
+        # (the lost exception is otherwise printed as "Exception ignored ..." with a
+        # traceback: the one line is run_node's)
+        default = sys.unraisablehook
+
+        def hook(unraisable):
+            if not isinstance(unraisable.exc_value, Interrupted):
+                default(unraisable)
+        sys.unraisablehook = hook
 
     def __call__(self, signum, frame):
         self.received += 1
+        if not self.spinning and self.startup_signal is None:
+            self.startup_signal = Interrupted(signum)
         if not self.spinning or self.received > 1:
             raise Interrupted(signum)
 
@@ -459,21 +477,32 @@ def run_node(node_factory, argv=None):
     if problem is not None:
         print(f"error: {problem}", file=sys.stderr)
         return 2
+    def startup_signal():
+        return signals.startup_signal if signals is not None else None
+
     try:
         node = node_factory()
-    except (ModelInputError, ValueError, ParameterException, TypeError, OSError) as exc:
-        # One line, no traceback: a bad parameter is the user's input, not our bug.
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001  (sorted below: a signal's, the user's, a bug)
+        # A stop signal during start-up (e.g. while the kernels compile): stop, one line,
+        # whatever the exception it became on its way (SystemError out of compiled code;
+        # an error of Numba's own when a ctypes callback swallowed it).
+        stop = _interrupted(exc) or startup_signal()
+        if stop is not None:
+            print(f"interrupted by {stop} during start-up", file=sys.stderr)
+            rclpy.try_shutdown()
+            return 128 + stop.signum
+        if isinstance(exc, (ModelInputError, ValueError, ParameterException, TypeError,
+                            OSError)):
+            # One line, no traceback: a bad parameter is the user's input, not our bug.
+            print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+            rclpy.try_shutdown()
+            return 2
+        raise
+    if startup_signal() is not None:  # (its exception swallowed, the start-up went on)
+        print(f"interrupted by {startup_signal()} during start-up", file=sys.stderr)
+        node.destroy_node()
         rclpy.try_shutdown()
-        return 2
-    except (Interrupted, SystemError) as exc:
-        # A stop signal during start-up (e.g. while the kernels compile): stop, one line.
-        stop = _interrupted(exc)
-        if stop is None:
-            raise
-        print(f"interrupted by {stop} during start-up", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 128 + stop.signum
+        return 128 + startup_signal().signum
     guard_sim_time(node)
     spin_until_shutdown(node, signals)
     return 0
@@ -659,19 +688,23 @@ class _SentinelTemplate:
     rclpy wrote, so the bytes are rclpy's by construction)."""
 
     def __init__(self, msg, doubles, stamps):
-        """``doubles``: (object, field) pairs of float64 fields, ``stamps``: builtin Time
-        objects, all inside ``msg``; each gets a sentinel, then the message is serialised."""
+        """``doubles``: (object, field) pairs of float64 fields, or (object, field, index)
+        of float64 sequence elements, ``stamps``: builtin Time objects, all inside ``msg``;
+        each gets a sentinel, then the message is serialised."""
         import struct
 
         from rclpy.serialization import serialize_message
 
-        for k, (obj, field) in enumerate(doubles):
-            setattr(obj, field, 1.0e300 * (1.0 + (k + 1) * 2.0 ** -30))
+        sentinels = [1.0e300 * (1.0 + (k + 1) * 2.0 ** -30) for k in range(len(doubles))]
+        for value, slot in zip(sentinels, doubles):
+            if len(slot) == 2:
+                setattr(slot[0], slot[1], value)
+            else:
+                getattr(slot[0], slot[1])[slot[2]] = value
         for k, stamp in enumerate(stamps):
             stamp.sec, stamp.nanosec = 0x3A5C0000 + 2 * k, 0x3A5C0001 + 2 * k
         self.template = serialize_message(msg)
-        self._f64 = np.array([self._find(struct.pack("<d", getattr(o, f))) for o, f in doubles],
-                             np.int64)
+        self._f64 = np.array([self._find(struct.pack("<d", v)) for v in sentinels], np.int64)
         self._sec = np.array([self._find(struct.pack("<i", t.sec)) for t in stamps], np.int64)
         self._nsec = np.array([self._find(struct.pack("<I", t.nanosec)) for t in stamps],
                               np.int64)
@@ -860,6 +893,38 @@ class CommandEncoder:
         for at, values in zip(self._offsets, arrays):
             np.frombuffer(buf, "<f8", count=self._nj, offset=at)[:] = values
         return bytes(buf)
+
+
+class TrajectoryEncoder:
+    """Serialised trajectory_msgs/JointTrajectory for fixed joint names and point times:
+    ``len(times_from_start_s)`` points, each with positions, velocities and accelerations of
+    every joint (effort empty), at header.stamp + time_from_start. Empty frame id. The bytes
+    are rclpy's (a sentinel template, see _SentinelTemplate)."""
+
+    def __init__(self, joint_names, times_from_start_s):
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        nj = len(joint_names)
+        msg = JointTrajectory()
+        msg.joint_names = list(joint_names)
+        slots = []
+        for dt in times_from_start_s:
+            p = JointTrajectoryPoint()
+            p.positions, p.velocities, p.accelerations = ([0.0] * nj for _ in range(3))
+            sec, nsec = _stamp_parts(float(dt))
+            p.time_from_start.sec, p.time_from_start.nanosec = sec, nsec
+            msg.points.append(p)
+        for p in msg.points:  # (order of encode's values: point, then field, then joint)
+            slots += [(p, field, j) for field in ("positions", "velocities", "accelerations")
+                      for j in range(nj)]
+        self._points = len(msg.points)
+        self._template = _SentinelTemplate(msg, slots, [msg.header.stamp])
+
+    def encode(self, sec, nanosec, positions, velocities, accelerations):
+        """Bytes for a stamp (sec, nanosec) and the points' values, each (points, n_j)."""
+        values = np.stack([np.asarray(a, dtype=float) for a in
+                           (positions, velocities, accelerations)], axis=1)  # (K, 3, n_j)
+        return self._template.encode(sec, nanosec, values.reshape(-1))
 
 
 # ---------------------------------------------------------------------------- parameter rules

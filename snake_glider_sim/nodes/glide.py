@@ -37,6 +37,8 @@ import time
 from .processes import STOP_TIMEOUTS, die_with_parent, stop_group
 
 CONTROLLERS = ("lqr", "torque_undulation", "kinematic_gait", "heading")
+#: The kinematic gait's command interfaces (its parameter command_interface).
+GAIT_INTERFACES = ("joint_trajectory", "joint_command")
 #: Laws of the heading controller (snake_glider_sim.model.heading.LAWS; not imported here:
 #: glide's first imports must load fast).
 HEADING_LAWS = ("undulation", "yaw_feedback")
@@ -314,7 +316,8 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
               controller_params=None, stall_timeout_s=DEFAULT_STALL_TIMEOUT_S,
               startup_timeout_s=DEFAULT_STARTUP_TIMEOUT_S, quiet=False, namespace=None,
               publish_clock=True, overwrite=False, signals=None, markers=True,
-              markers_rate_hz=30.0, gusts="", goal_deg=None, heading_law=None):
+              markers_rate_hz=30.0, gusts="", goal_deg=None, heading_law=None,
+              command_interface=None):
     """Run sim + controller + recorder; return a dict summary.
 
     No wall-clock limit on the glide itself: it stops when the sim time does not move for
@@ -325,6 +328,8 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     ``gusts``: the sim's gusts parameter (common.GUST_SYNTAX; '' none). ``goal_deg``,
     ``heading_law`` (controller "heading" only): the turn, deg, relative to the heading of
     the initial state (the controller's goal_frame "initial"), and the law.
+    ``command_interface`` (controller "kinematic_gait" only): its parameter of that name
+    (``joint_trajectory``, the default, or ``joint_command``).
 
     Raises ValueError (bad arguments, nothing started), RuntimeError (a process failed; all
     stopped) or, when ``signals`` (installed handlers) saw a stop signal, Interrupted with
@@ -354,6 +359,13 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
             controller_params["law"] = heading_law
     elif goal_deg is not None or heading_law is not None:
         raise ValueError("--goal-deg and --heading-law need --controller heading")
+    if command_interface is not None:
+        if controller != "kinematic_gait":
+            raise ValueError("--command-interface needs --controller kinematic_gait")
+        if command_interface not in GAIT_INTERFACES:
+            raise ValueError(f"--command-interface must be one of {GAIT_INTERFACES}, got "
+                             f"{command_interface!r}")
+        controller_params["command_interface"] = command_interface
     if gusts:
         from . import common
         from snake_glider_sim.model import ModelInputError
@@ -678,6 +690,10 @@ def _main(argv, signals):
                          "heading), vertical (up), -lateral, -vertical, or X,Y,Z (inertial, Z "
                          "up; e.g. 3,10,0,1,0,4), start in s of sim time; repeat for more "
                          "(e.g. --gust 3,10,lateral,4)")
+    ap.add_argument("--command-interface", choices=GAIT_INTERFACES, default=None,
+                    help="--controller kinematic_gait: joint_trajectory (default: the shape "
+                         "0.3 s ahead with each state, trajectory_msgs/JointTrajectory) or "
+                         "joint_command (one command per state)")
     ap.add_argument("--stall-timeout-s", type=float, default=DEFAULT_STALL_TIMEOUT_S,
                     help="give up when the sim time has not moved for this many wall seconds "
                          f"(a paused sim excepted; default {DEFAULT_STALL_TIMEOUT_S:g}); there "
@@ -707,6 +723,7 @@ def _main(argv, signals):
                       signals=signals, markers=not args.no_markers,
                       markers_rate_hz=args.markers_rate_hz, gusts=";".join(args.gust),
                       goal_deg=args.goal_deg, heading_law=args.heading_law,
+                      command_interface=args.command_interface,
                       stall_timeout_s=args.stall_timeout_s,
                       startup_timeout_s=args.startup_timeout_s)
     except ValueError as exc:

@@ -83,6 +83,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,  # noqa: E40
 DEFAULT_TOPICS = {
     common.STATE_TOPIC: "snake_glider_msgs/msg/ChainState",
     common.COMMAND_TOPIC: "snake_glider_msgs/msg/JointCommand",
+    common.TRAJECTORY_TOPIC: "trajectory_msgs/msg/JointTrajectory",  # position mode, timed
     common.JOINT_STATES_TOPIC: "sensor_msgs/msg/JointState",
     common.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
     common.DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
@@ -721,6 +722,7 @@ class RecordNode(Node):
                 polled.add_entity(entity)
                 entity.callback_group = polled
         self._subs = []  # (channel or None: a clock read only for the time, subscription)
+        self._last_received = {}  # channel -> reception time of its last message taken, ns
         for topic in topics:
             ros_type = DEFAULT_TOPICS[topic]
             schema_id = self.writer.register_schema(
@@ -806,8 +808,15 @@ class RecordNode(Node):
                 received = info.get("received_timestamp")
                 if not isinstance(received, int) or received <= 0:
                     received = cut
+                # A topic's messages stay in the order the middleware gives them (the
+                # publisher's): a sample repaired after a loss (reliable QoS, a loaded
+                # machine) is received after the ones behind it, and sorting by reception
+                # time alone would put it after them (a false gap in the states' steps).
+                last = self._last_received.get(ch, 0)
+                received = max(received, last)
+                self._last_received[ch] = received
                 taken.append((received, ch, data, info))
-        taken.sort(key=lambda m: m[0])
+        taken.sort(key=lambda m: m[0])  # (stable: equal times keep the take order)
         k = 0
         while k < len(taken) and taken[k][0] <= cut:
             k += 1

@@ -46,6 +46,7 @@ from snake_glider_msgs.srv import Reset, StartGust, Step  # noqa: E402
 from snake_glider_sim.model import (ChainModel, ModelInputError, Parameters,  # noqa: E402
                                     TravellingWaveGait, initial_state)
 from snake_glider_sim.model import fast  # noqa: E402
+from snake_glider_sim.model import joint_trajectory  # noqa: E402
 from snake_glider_sim.model import robot_description as rd  # noqa: E402
 from snake_glider_sim.model.heading import heading as chain_heading  # noqa: E402
 from snake_glider_sim.model.wind import MAX_SPEED_M_S, Gust, Wind  # noqa: E402
@@ -310,6 +311,13 @@ class SimNode(Node):
         self._command_sub = self.create_subscription(
             JointCommand, common.COMMAND_TOPIC, common.guarded(self, self._on_raw_commands),
             COMMAND_DEPTH, raw=True)
+        # Position mode's timed commands (ros2_control's convention): the shape ahead, which
+        # the simulator samples at each period's start (_on_trajectory); raw, as commands.
+        from trajectory_msgs.msg import JointTrajectory
+
+        self._trajectory_sub = self.create_subscription(
+            JointTrajectory, common.TRAJECTORY_TOPIC,
+            common.guarded(self, self._on_raw_trajectory), COMMAND_DEPTH, raw=True)
         self.create_service(Reset, "reset", common.guarded(self, self._on_reset))
         self.create_service(Trigger, "pause", common.guarded(self, self._on_pause))
         self.create_service(Trigger, "resume", common.guarded(self, self._on_resume))
@@ -337,6 +345,10 @@ class SimNode(Node):
         self._last_publish_wall = -math.inf
         self._refused_while_waiting = False
         self.timing = common.PeriodTiming()
+        # How late commands come, in sim time: the sim's time when one is accepted minus its
+        # stamp (the state it answers). 0 in lockstep; in real time, what a late controller
+        # costs (count, sum, max, over 0.1 s).
+        self.lag = {"count": 0, "sum_s": 0.0, "max_s": 0.0, "over_100ms": 0}
         self.finished = False
         self._named_ready = False
         cached = fast.kernels_cached()
@@ -555,6 +567,7 @@ class SimNode(Node):
                           np.zeros(model.n_joints))
         self.last_command_wall = None
         self.last_command_stamp = -math.inf
+        self.trajectory = None  # the joint trajectory being followed (position mode)
         self.watchdog_tripped = False
         self.joint_index = {name: i for i, name in enumerate(model.joint_names)}
         self._good_x = x  # the last state known to give a finite message (the freeze point)
@@ -565,6 +578,10 @@ class SimNode(Node):
         # has too many names or values and is refused unread.
         self.max_command_bytes = 1024 + n_j * (16 + max(map(len, model.joint_names))) \
             + 4 * (16 + 8 * n_j)
+        # A trajectory: the same header and names, per point three arrays of n_j, an empty
+        # effort array and time_from_start.
+        self.max_trajectory_bytes = self.max_command_bytes + \
+            joint_trajectory.MAX_POINTS * (4 * 16 + 3 * 8 * n_j + 16)
         self.encoder = common.StateEncoder(model.n, model.joint_names)
         self._out = np.empty(self.encoder.size)
         self._wind_slot = self.encoder.layout["wind_velocity"]
@@ -587,7 +604,8 @@ class SimNode(Node):
     # ------------------------------------------------------------------ commands
     #: Kinds of refused (or clamped) commands, counted on the diagnostics topic.
     REFUSALS = ("wrong_joint_count", "unknown_joint_names", "non_finite", "wrong_mode",
-                "out_of_order_stamp", "effort_clamped", "oversized", "malformed")
+                "out_of_order_stamp", "effort_clamped", "oversized", "malformed",
+                "bad_trajectory")
 
     def _refuse(self, kind, detail):
         """Count a bad command; log each kind once (then only on the diagnostics topic)."""
@@ -615,37 +633,54 @@ class SimNode(Node):
     def _on_raw_command(self, raw):
         """Size first, then deserialise: a command with a million names would otherwise cost
         seconds of callback time and hundreds of MiB before it could be refused."""
-        if len(raw) > self.max_command_bytes:
-            return self._refuse("oversized", f"{len(raw)} bytes, more than any valid command "
-                                f"for {self.model.n_joints} joints ({self.max_command_bytes} "
-                                "bytes): too many joint names or values")
+        self._take_raw(raw, JointCommand, self.max_command_bytes, self._on_command,
+                       "command", f"for {self.model.n_joints} joints")
+
+    def _take_raw(self, raw, msg_type, limit, handle, what, valid):
+        """A serialised ``msg_type``: refused when over ``limit`` bytes (``valid`` says what
+        the largest valid one is) or when it does not deserialise, else ``handle``d; then, in
+        lockstep, the step it may allow."""
+        if len(raw) > limit:
+            return self._refuse("oversized", f"{what} of {len(raw)} bytes, more than any "
+                                f"valid one {valid} ({limit} bytes): too many joint names "
+                                "or values")
         from rclpy.serialization import deserialize_message
 
         t0 = time.perf_counter()
         try:
-            msg = deserialize_message(raw, JointCommand)
+            msg = deserialize_message(raw, msg_type)
         except Exception as exc:  # (pybind11 raises plain RuntimeError / TypeError here)
-            return self._refuse("malformed", f"cannot be deserialised ({type(exc).__name__})")
-        self._on_command(msg)
+            return self._refuse("malformed", f"{what} cannot be deserialised "
+                                f"({type(exc).__name__})")
+        handle(msg)
         self.timing.add("command", time.perf_counter() - t0)
         if self._step_on_command and self._may_step():
             self.step_and_publish()
 
+    def _joint_order(self, names, what=""):
+        """Model indices of the joints a message names (ros2_control: joints by name, in
+        any order), or None (refused and counted) unless it names each joint once."""
+        names, n_j = list(names), self.model.n_joints
+        if len(names) != n_j:
+            self._refuse("wrong_joint_count", f"{what}{len(names)} joint names for {n_j} "
+                         "joints")
+            return None
+        if sorted(names) != sorted(self.model.joint_names):
+            self._refuse("unknown_joint_names", f"{what}joint names {names} are not "
+                         f"{list(self.model.joint_names)}")
+            return None
+        return [self.joint_index[name] for name in names]
+
     def _on_command(self, msg):
         n_j = self.model.n_joints
-        names = list(msg.joint_names)
-        if len(names) != n_j:
-            return self._refuse("wrong_joint_count",
-                                f"{len(names)} joint names for {n_j} joints")
-        if sorted(names) != sorted(self.model.joint_names):
-            return self._refuse("unknown_joint_names",
-                                f"joint names {names} are not {list(self.model.joint_names)}")
+        order = self._joint_order(msg.joint_names)
+        if order is None:
+            return
         want = JointCommand.MODE_EFFORT if self.cfg["command_mode"] == "effort" \
             else JointCommand.MODE_POSITION
         if msg.mode != want:
             return self._refuse("wrong_mode", f"mode {msg.mode} while the simulator is in "
                                               f"'{self.cfg['command_mode']}' mode")
-        order = [self.joint_index[name] for name in names]
         if msg.mode == JointCommand.MODE_EFFORT:
             arrays = [np.asarray(msg.effort, dtype=float)]
         else:
@@ -671,24 +706,106 @@ class SimNode(Node):
         else:
             q, qd, qdd = (np.empty(n_j) for _ in range(3))
             q[order], qd[order], qdd[order] = arrays
-            m = self.model
-            self.shape_cmd = (m.shape_from_joint_positions(q), m.shape_from_joint_positions(qd),
-                              m.shape_from_joint_positions(qdd))
+            self._command_shape(q, qd, qdd)
+            self.trajectory = None  # (the latest message commands: this one)
+        self._accept(stamp)
+
+    def _command_shape(self, q, qd, qdd):
+        """The prescribed shape from joint angles, rates and accelerations (model order)."""
+        m = self.model
+        self.shape_cmd = (m.shape_from_joint_positions(q), m.shape_from_joint_positions(qd),
+                          m.shape_from_joint_positions(qdd))
+
+    def _on_raw_trajectory(self, raw):
+        """A trajectory_msgs/JointTrajectory: size first, then deserialise (as commands)."""
+        from trajectory_msgs.msg import JointTrajectory
+
+        self._take_raw(raw, JointTrajectory, self.max_trajectory_bytes, self._on_trajectory,
+                       "trajectory", f"({joint_trajectory.MAX_POINTS} points of "
+                       f"{self.model.n_joints} joints)")
+
+    def _on_trajectory(self, msg):
+        """Follow ``msg`` from now on (position mode): each point at header.stamp +
+        time_from_start (a zero stamp: the current sim time, as ros2_control's "start now"),
+        with the joints' positions, velocities and accelerations; sampled at every period's
+        start (model.joint_trajectory). It replaces the trajectory or command before it; in
+        lockstep, one stamped with the state's time is that state's command."""
+        n_j = self.model.n_joints
+        order = self._joint_order(msg.joint_names, "trajectory: ")
+        if order is None:
+            return
+        if self.cfg["command_mode"] != "position":
+            return self._refuse("wrong_mode", "a joint trajectory while the simulator is in "
+                                "'effort' mode (trajectories are position commands)")
+        points = msg.points
+        if not 1 <= len(points) <= joint_trajectory.MAX_POINTS:
+            return self._refuse("bad_trajectory", f"{len(points)} points (1.."
+                                f"{joint_trajectory.MAX_POINTS})")
+        if any(len(p.positions) != n_j or len(p.velocities) != n_j or
+               len(p.accelerations) != n_j for p in points):
+            return self._refuse("wrong_joint_count", "every trajectory point must hold one "
+                                "position, velocity and acceleration per joint")
+        stamp = common.msg_to_time(msg.header.stamp)
+        start = self.t if stamp == 0.0 else stamp
+        values = np.empty((3, len(points), n_j))
+        for k, p in enumerate(points):
+            values[0, k, order] = p.positions
+            values[1, k, order] = p.velocities
+            values[2, k, order] = p.accelerations
+        times = start + np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+                                  for p in points])
+        try:
+            trajectory = joint_trajectory.JointTrajectory(times, *values)
+        except ModelInputError as exc:
+            kind = "non_finite" if "NaN" in str(exc) else "bad_trajectory"
+            return self._refuse(kind, str(exc))
+        if start < self.last_command_stamp - 1e-9:
+            return self._refuse("out_of_order_stamp", f"trajectory stamp {start:.3f} s is "
+                                "older than the last accepted command "
+                                f"({self.last_command_stamp:.3f} s)")
+        self.trajectory = trajectory
+        # (booked at its stamp: a zero stamp starts now but is not, in lockstep, the command
+        # of a state after time zero; e.g. a late answer to the first state, stamped 0)
+        self._accept(stamp, self._trajectory_sub)
+
+    def _follow_trajectory(self):
+        """At a period's start: the shape of the trajectory at this time (none before its
+        first point: the shape held)."""
+        sample = self.trajectory.sample(self.t)
+        if sample is not None:
+            self._command_shape(*sample)
+
+    def _accept(self, stamp, sub=None):
+        """Book an accepted command (or trajectory, ``sub`` its subscription) stamped
+        ``stamp`` (s)."""
+        sub = sub or self._command_sub
         self.accepted += 1
+        if stamp > 0.0:  # (a zero stamp means "now")
+            lag = max(0.0, self.t - stamp)
+            self.lag["count"] += 1
+            self.lag["sum_s"] += lag
+            self.lag["max_s"] = max(self.lag["max_s"], lag)
+            self.lag["over_100ms"] += lag > 0.1
         self.last_command_wall = time.monotonic()
         # Capped at the simulation time: a command still in flight from before a reset
         # (stamped ahead of the restarted clock) must not make every later one look old.
         self.last_command_stamp = max(self.last_command_stamp, min(stamp, self.t))
         if self.watchdog_tripped:
-            self.get_logger().info(f"commands resumed, from {self._commanders()}")
+            self.get_logger().info(f"commands resumed, from {self._commanders(sub)}")
             self.watchdog_tripped = False
         if self.accepted == 1:
-            self.get_logger().info(f"first command, from {self._commanders()} on "
-                                   f"{self._command_sub.topic_name}: flying")
+            self.get_logger().info(f"first command, from {self._commanders(sub)} on "
+                                   f"{sub.topic_name}: flying")
 
-    def _commanders(self):
-        """The nodes publishing on the command topic, by name (who commands the joints)."""
-        infos = self.get_publishers_info_by_topic(self._command_sub.topic_name)
+    def _command_topics(self):
+        """Where commands are taken in this mode (position: commands or trajectories)."""
+        return self._command_sub.topic_name + (
+            f" or {self._trajectory_sub.topic_name}"
+            if self.cfg["command_mode"] == "position" else "")
+
+    def _commanders(self, sub):
+        """The nodes publishing on ``sub``'s topic, by name (who commands the joints)."""
+        infos = self.get_publishers_info_by_topic(sub.topic_name)
         names = sorted({"/".join(filter(None, (i.node_namespace.strip("/"), i.node_name)))
                         for i in infos})
         return ", ".join("/" + n for n in names) or "(a publisher that is gone)"
@@ -707,8 +824,8 @@ class SimNode(Node):
         if self.status != ChainState.STATUS_RUNNING or self.paused:
             doing = self._status_word()
         elif self._waiting():
-            doing = (f"waiting for a controller: no command yet on "
-                     f"{self._command_sub.topic_name} ({self.cfg['command_mode']} mode)"
+            doing = (f"waiting for a controller: no command yet on {self._command_topics()} "
+                     f"({self.cfg['command_mode']} mode)"
                      if self.last_command_wall is None else "waiting for the command of this "
                      "state (lockstep)")
         else:
@@ -759,7 +876,8 @@ class SimNode(Node):
                   "sim_time_s": f"{self.t:.3f}", "published_states": self.published,
                   "wind_m_s": " ".join(f"{v:.3f}" for v in self.model.wind.velocity(self.t)),
                   "gusts": len(self.model.wind.gusts),
-                  "callback_errors": self.callback_errors}
+                  "callback_errors": self.callback_errors,
+                  "command_lag_max_s": f"{self.lag['max_s']:.3f}"}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray()
         arr.header.stamp = common.time_to_msg(self.t)
@@ -773,6 +891,8 @@ class SimNode(Node):
             # Nothing moves: no command is missing (resume restarts the watchdog's clock).
             self.last_command_wall = time.monotonic()
             return
+        if self.trajectory is not None and self.t < self.trajectory.end_s:
+            return  # following a trajectory that still has points ahead: not left alone
         if time.monotonic() - self.last_command_wall > self.cfg["command_timeout_s"]:
             if not self.watchdog_tripped:
                 self.watchdog_trips += 1
@@ -785,6 +905,7 @@ class SimNode(Node):
             self._apply_safe_state()
 
     def _apply_safe_state(self):
+        self.trajectory = None
         self.effort = np.zeros(self.model.n_joints)
         th, _, _ = self.shape_cmd
         zeros = np.zeros(self.model.n_joints)
@@ -888,6 +1009,8 @@ class SimNode(Node):
             if self.cfg["command_mode"] == "effort":
                 x, done = rk4_period(m, self.x, dt, n_sub, tau=self.effort, t0=self.t)
             else:
+                if self.trajectory is not None:
+                    self._follow_trajectory()
                 x, done = rk4_period(m, self.x, dt, n_sub, shape=self.shape_cmd, t0=self.t)
                 if done == n_sub:
                     self.shape_cmd = (x[s["theta"]].copy(), x[s["theta_dot"]].copy(),
@@ -990,7 +1113,7 @@ class SimNode(Node):
         self.joint_pub.publish(joints)
         if self.published == 1:
             # (wall-clock stamped by the logger: the benchmark's time to the first state)
-            waiting = (f"; waiting for a controller on {self._command_sub.topic_name} "
+            waiting = (f"; waiting for a controller on {self._command_topics()} "
                        f"({self.cfg['command_mode']} mode)" if self._waiting() else "")
             self.get_logger().info(f"first state published{waiting}")
         t2 = time.perf_counter()
@@ -1020,6 +1143,11 @@ class SimNode(Node):
         print(f"sim: published {self.published} state messages, last t = {self.t:.3f} s",
               flush=True)
         print(f"sim: {self.timing.summary()}", flush=True)
+        lag = self.lag
+        if lag["count"]:
+            print(f"sim: commands late by mean {1e3 * lag['sum_s'] / lag['count']:.1f} ms, max "
+                  f"{1e3 * lag['max_s']:.1f} ms of sim time ({lag['over_100ms']} of "
+                  f"{lag['count']} over 100 ms)", flush=True)
         if self._rerun is not None:
             self._rerun.flush()
             self._rerun.disconnect()
