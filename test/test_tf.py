@@ -199,7 +199,10 @@ def test_two_robots_keep_their_frames_apart_and_a_reset_redescribes(tmp_path):
                   domain, tmp_path / f"sim{i}.log", ("-r", f"__ns:=/r{i + 1}"))
             for i in range(2)]
     mon = Monitor(domain)
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    # (depth 10, as tf2's static listener keeps many: two sims latch /tf_static, and with
+    # depth 1 the reader keeps only the newer of the two if both come before it is taken;
+    # fresh-clone CI saw that)
+    latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     frames, static, descriptions = {}, [], {"r1": [], "r2": []}
 
