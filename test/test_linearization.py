@@ -58,3 +58,21 @@ def test_open_loop_unstable_lqr_closed_loop_stable(n):
     assert np.max(np.linalg.eigvals(ctrl.A).real) > 0.1
     assert np.max(ctrl.closed_loop_poles.real) < -1e-3
     assert ctrl.K.shape == (n - 1, 8 + 2 * (n - 1))
+
+
+@pytest.mark.parametrize("n", [3, 4, 7])
+def test_lqr_gain_is_python_controls(n):
+    """The gain is the field's: python-control's ``lqr`` on the same A, B, Q, R gives K, the
+    Riccati solution and the closed-loop poles (our design calls scipy's CARE directly, to
+    spare a controller node python-control's import). Bound: both solve the same CARE with
+    the same LAPACK; they differ by round-off amplified by the Riccati solution's condition
+    (3e3 to 2e4 here): 1e-8 relative. (On this machine they agree to the bit.)"""
+    import control
+
+    model = ChainModel(n)
+    c = lqr_controller(model)
+    K, S, E = control.lqr(c.A, c.B, c.Q, c.R)
+    np.testing.assert_allclose(c.K, K, rtol=1e-8, atol=1e-8 * np.abs(K).max())
+    poles = np.linalg.eigvals(c.A - c.B @ c.K)
+    np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(E), rtol=1e-7)
+    assert np.all(E.real < 0)
