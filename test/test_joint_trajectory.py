@@ -11,6 +11,7 @@ counted and never end the simulator.
 """
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,6 +130,10 @@ def test_lockstep_glide_is_the_same_with_trajectories_and_with_commands(tmp_path
                       domain_id=new_domain(), markers=False, command_interface=interface)
         assert s["status"] == "running", s
         bags[interface] = folder
+        # lockstep: every command is the answer to the state the sim is at (lag exactly 0)
+        sim_log = (Path(s["logs"]) / "sim.log").read_text()
+        assert "commands late by mean 0.0 ms, max 0.0 ms of sim time (0 of " in sim_log, \
+            sim_log[-2000:]
     from mcap.reader import make_reader
 
     with open(bag_mcap(bags["joint_trajectory"]), "rb") as fh:
