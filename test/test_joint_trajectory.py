@@ -10,6 +10,8 @@ shape within a derived bound, no watchdog) and then holds; bad trajectories are 
 counted and never end the simulator.
 """
 import math
+import os
+import re
 import time
 from pathlib import Path
 
@@ -106,7 +108,53 @@ def test_the_gait_sampled_from_its_points_is_within_the_quintic_bound():
     assert 0 < worst <= bound, (worst, bound)
 
 
+def test_trajectory_bytes_are_rclpys_without_its_leftovers():
+    """The gait's serialised trajectory (common.TrajectoryEncoder) decodes with rclpy and
+    rosbags to the numbers put in; its bytes are rclpy's serialisation of the same message
+    but for alignment padding (rclpy's buffer leftovers; ours zero) and the bytes rclpy
+    appends after the last field (which rosbags refuses)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosbags.typesys import Stores, get_typestore
+    from trajectory_msgs.msg import JointTrajectory
+
+    from snake_glider_sim.nodes.common import TrajectoryEncoder
+
+    rng = np.random.default_rng(7)
+    for names in (["joint_1", "joint_2"], [f"joint_{k}" for k in range(1, 20)]):
+        ahead = 0.05 * np.arange(7)
+        enc = TrajectoryEncoder(names, ahead)
+        p, v, a = (rng.normal(size=(7, len(names))) for _ in range(3))
+        raw = enc.encode(12, 340000000, p, v, a)
+        msg = deserialize_message(raw, JointTrajectory)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 340000000)
+        assert list(msg.joint_names) == names and len(msg.points) == 7
+        for k, pt in enumerate(msg.points):
+            assert np.array_equal(pt.positions, p[k]) and np.array_equal(pt.velocities, v[k])
+            assert np.array_equal(pt.accelerations, a[k]) and len(pt.effort) == 0
+            assert pt.time_from_start.sec * 10**9 + pt.time_from_start.nanosec == \
+                round(ahead[k] * 1e9)
+        again = serialize_message(msg)
+        mask = enc._writer.mask()
+        assert len(again) >= len(raw)
+        assert np.array_equal(np.frombuffer(raw, np.uint8)[mask],
+                              np.frombuffer(again[:len(raw)], np.uint8)[mask])
+        assert not any(raw[i] for lo, hi in enc._writer.padding for i in range(lo, hi))
+        back = get_typestore(Stores.ROS2_KILTED).deserialize_cdr(
+            raw, "trajectory_msgs/msg/JointTrajectory")
+        assert np.array_equal(back.points[6].accelerations, a[6])
+
+
 # ------------------------------------------------------------------ real processes
+
+
+def _from_first_step(states):
+    """The states from the last copy of the initial one: until the controller's first
+    command the sim repeats its initial state (the same bytes; how many times depends on
+    start-up, not on the physics)."""
+    k = 0
+    while k + 1 < len(states) and states[k + 1] == states[0]:
+        k += 1
+    return states[k:]
 
 
 def _states_of(folder):
@@ -130,10 +178,13 @@ def test_lockstep_glide_is_the_same_with_trajectories_and_with_commands(tmp_path
                       domain_id=new_domain(), markers=False, command_interface=interface)
         assert s["status"] == "running", s
         bags[interface] = folder
-        # lockstep: every command is the answer to the state the sim is at (lag exactly 0)
+        # lockstep: a command answers a state the sim published, so the sim's count of how
+        # late they came is in whole periods (0 for the answer it waits for; a second answer
+        # to a state it repeated while waiting comes a period or more late)
         sim_log = (Path(s["logs"]) / "sim.log").read_text()
-        assert "commands late by mean 0.0 ms, max 0.0 ms of sim time (0 of " in sim_log, \
-            sim_log[-2000:]
+        late = re.search(r"commands late by mean [\d.]+ ms, max ([\d.]+) ms of sim time",
+                         sim_log)
+        assert late and float(late.group(1)) % 10.0 == 0.0, sim_log[-2000:]
     from mcap.reader import make_reader
 
     with open(bag_mcap(bags["joint_trajectory"]), "rb") as fh:
@@ -141,9 +192,44 @@ def test_lockstep_glide_is_the_same_with_trajectories_and_with_commands(tmp_path
     counts = {c.topic: summary.statistics.channel_message_counts.get(i, 0)
               for i, c in summary.channels.items()}
     assert counts["/joint_trajectory"] >= 100 and counts.get("/joint_command", 0) == 0, counts
-    a, b = _states_of(bags["joint_trajectory"]), _states_of(bags["joint_command"])
-    assert len(a) == len(b) >= 101
+    a, b = (_from_first_step(_states_of(bags[k])) for k in ("joint_trajectory", "joint_command"))
+    assert len(a) == len(b) == 101  # the initial state, then 100 steps
     assert a == b
+    _field_tools_read_the_trajectories(bags["joint_trajectory"], counts, tmp_path)
+
+
+def _field_tools_read_the_trajectories(folder, counts, tmp_path):
+    """The recorded JointTrajectory is the distribution's type (rosbags' Kilted store: same
+    RIHS01 hash) and every message decodes with rosbags (from the bag's own definitions),
+    Foxglove's parsers and Rerun's MCAP loader (no raw fallback)."""
+    import subprocess
+    import sys
+
+    import rerun.chunk as rc
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from ros_helpers import foxglove_decode, ros_env
+    from snake_glider_sim.nodes.record import type_hash
+    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+
+    name = "trajectory_msgs/msg/JointTrajectory"
+    assert type_hash(name) == get_typestore(Stores.ROS2_KILTED).hash_rihs01(name)
+    with AnyReader([Path(folder)]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/joint_trajectory"]
+        msgs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
+    assert len(msgs) == counts["/joint_trajectory"]
+    assert all(len(m.points) == 7 and len(m.points[0].positions) == 4 for m in msgs)
+    fox = foxglove_decode(bag_mcap(folder))
+    assert fox["errors"] == [] and fox["counts"]["/joint_trajectory"] == len(msgs)
+    out = tmp_path / "conv.rrd"
+    conv = subprocess.run([os.path.join(os.path.dirname(sys.executable), "rerun"), "mcap",
+                           "convert", bag_mcap(folder), "-o", str(out)], capture_output=True,
+                          text=True, env=analytics_off_env(ros_env(0)), timeout=300)
+    assert conv.returncode == 0 and "cannot be resolved" not in conv.stderr, conv.stderr[-2000:]
+    raw = [str(c.entity_path) for c in rc.RrdReader(str(out)).store().stream()
+           if "McapMessage:data" in c.to_record_batch().schema.names]
+    assert raw == [], raw
 
 
 def _gait_trajectory(model, gait, start_s, count, step_s):

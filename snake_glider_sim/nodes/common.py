@@ -898,33 +898,46 @@ class CommandEncoder:
 class TrajectoryEncoder:
     """Serialised trajectory_msgs/JointTrajectory for fixed joint names and point times:
     ``len(times_from_start_s)`` points, each with positions, velocities and accelerations of
-    every joint (effort empty), at header.stamp + time_from_start. Empty frame id. The bytes
-    are rclpy's (a sentinel template, see _SentinelTemplate)."""
+    every joint (effort empty), at header.stamp + time_from_start. Empty frame id.
+
+    Written field by field as CommandEncoder is (XCDR1 little-endian), padding zeroed and
+    nothing after the last field: rclpy's own serialisation leaves its buffer's leftovers in
+    the padding and appends 4 bytes to an 8-byte boundary, which rosbags refuses ("CDR message
+    size mismatch") and which would make a lockstep bag's bytes differ from run to run."""
 
     def __init__(self, joint_names, times_from_start_s):
-        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
         nj = len(joint_names)
-        msg = JointTrajectory()
-        msg.joint_names = list(joint_names)
-        slots = []
+        w = _CdrWriter()
+        self._sec = w.put("i", 0)
+        w.put("I", 0)
+        w.string("")  # frame_id
+        w.put("I", nj)
+        for name in joint_names:
+            w.string(name)
+        w.put("I", len(times_from_start_s))
+        self._offsets = []  # (positions, velocities, accelerations) of each point
         for dt in times_from_start_s:
-            p = JointTrajectoryPoint()
-            p.positions, p.velocities, p.accelerations = ([0.0] * nj for _ in range(3))
+            self._offsets.append([w.f64(nj, True) for _ in range(3)])
+            w.f64(0, True)  # effort
             sec, nsec = _stamp_parts(float(dt))
-            p.time_from_start.sec, p.time_from_start.nanosec = sec, nsec
-            msg.points.append(p)
-        for p in msg.points:  # (order of encode's values: point, then field, then joint)
-            slots += [(p, field, j) for field in ("positions", "velocities", "accelerations")
-                      for j in range(nj)]
-        self._points = len(msg.points)
-        self._template = _SentinelTemplate(msg, slots, [msg.header.stamp])
+            w.put("i", sec)
+            w.put("I", nsec)
+        self._nj = nj
+        self._template = bytes(w.b)
+        self._writer = w
 
     def encode(self, sec, nanosec, positions, velocities, accelerations):
         """Bytes for a stamp (sec, nanosec) and the points' values, each (points, n_j)."""
-        values = np.stack([np.asarray(a, dtype=float) for a in
-                           (positions, velocities, accelerations)], axis=1)  # (K, 3, n_j)
-        return self._template.encode(sec, nanosec, values.reshape(-1))
+        import struct
+
+        buf = bytearray(self._template)
+        struct.pack_into("<iI", buf, self._sec, sec, nanosec)
+        view = np.frombuffer(buf, "<f8", count=(len(buf) - 4) // 8, offset=4)
+        for k, offsets in enumerate(self._offsets):
+            for at, values in zip(offsets, (positions[k], velocities[k], accelerations[k])):
+                i = (at - 4) // 8  # (every float64 is 8-aligned from the header's end)
+                view[i:i + self._nj] = values
+        return bytes(buf)
 
 
 # ---------------------------------------------------------------------------- parameter rules
