@@ -147,14 +147,11 @@ def test_trajectory_bytes_are_rclpys_without_its_leftovers():
 # ------------------------------------------------------------------ real processes
 
 
-def _from_first_step(states):
-    """The states from the last copy of the initial one: until the controller's first
-    command the sim repeats its initial state (the same bytes; how many times depends on
-    start-up, not on the physics)."""
-    k = 0
-    while k + 1 < len(states) and states[k + 1] == states[0]:
-        k += 1
-    return states[k:]
+def _without_repeats(states):
+    """The states without repeats: while it waits for a command the sim repeats its state
+    (the same bytes: the initial one until the first command, how many times depending on
+    start-up; any other whose answer is late on a loaded machine)."""
+    return [x for i, x in enumerate(states) if i == 0 or x != states[i - 1]]
 
 
 def _states_of(folder):
@@ -192,7 +189,7 @@ def test_lockstep_glide_is_the_same_with_trajectories_and_with_commands(tmp_path
     counts = {c.topic: summary.statistics.channel_message_counts.get(i, 0)
               for i, c in summary.channels.items()}
     assert counts["/joint_trajectory"] >= 100 and counts.get("/joint_command", 0) == 0, counts
-    a, b = (_from_first_step(_states_of(bags[k])) for k in ("joint_trajectory", "joint_command"))
+    a, b = (_without_repeats(_states_of(bags[k])) for k in ("joint_trajectory", "joint_command"))
     assert len(a) == len(b) == 101  # the initial state, then 100 steps
     assert a == b
     _field_tools_read_the_trajectories(bags["joint_trajectory"], counts, tmp_path)

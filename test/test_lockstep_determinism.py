@@ -68,12 +68,29 @@ def test_same_bag_twice(tmp_path, controller, n, params, end):
     (a, na), (b, nb) = (_run(tmp_path, f"run{k}", controller, params, end) for k in (1, 2))
     sa, sb = _states(a), _states(b)
     assert na == len(sa) and nb == len(sb)
-    # Until the controller's first command the sim repeats its initial state every 0.2 s of
-    # wall time (how many times depends on start-up, not on the physics): the same message
-    # each time, in both runs. From then on, one message per step, the same in both runs.
-    steps_a = [s[2] for s in sa]
-    first_a, first_b = steps_a.index(1), [s[2] for s in sb].index(1)
-    assert len(set(sa[:first_a]) | set(sb[:first_b])) == 1
-    assert sa[first_a:] == sb[first_b:]
-    assert steps_a[first_a:] == list(range(1, int(round(end * 100)) + 1))
+    # While it waits for a command the sim repeats its state every 0.2 s of wall time: the
+    # initial state until the controller's first command (how many times depends on
+    # start-up), and any state whose answer is that late (a loaded machine), the same
+    # message each time. Without the repeats: one message per step, the same in both runs.
+    sa, sb = _without_repeats(sa), _without_repeats(sb)
+    assert [s[2] for s in sa] == [s[2] for s in sb] == list(range(int(round(end * 100)) + 1))
+    assert sa == sb
     assert Path(a).name != Path(b).name
+    # The robot's /tf and /odom too, byte for byte (their templates' padding is zeroed:
+    # rclpy leaves its buffer's leftovers there), published with each state.
+    for topic in ("/tf", "/odom"):
+        ra, rb = (_without_repeats(_payloads(x, topic)) for x in (a, b))
+        assert len(ra) == len(rb) == len(sa) and ra == rb, topic
+
+
+def _without_repeats(items):
+    """``items`` without the repeats of a message straight after it."""
+    return [x for i, x in enumerate(items) if i == 0 or x != items[i - 1]]
+
+
+def _payloads(folder, topic):
+    """The serialised messages of ``topic``, in file order."""
+    from mcap.reader import make_reader
+
+    with open(bag_mcap(folder), "rb") as fh:
+        return [m.data for _, _, m in make_reader(fh).iter_messages(topics=[topic])]

@@ -82,6 +82,49 @@ def test_tf2_msgs_built_here_has_the_distributions_type_hashes():
         assert type_hash(name) == store.hash_rihs01(name), name
 
 
+def test_cdr_layout_finds_the_padding_and_the_end_of_rclpys_bytes():
+    """common.cdr_layout (which zeroes the padding of the /tf and /odom templates, so that a
+    lockstep bag's bytes repeat): for messages of several shapes, bytes it calls padding
+    change nothing when overwritten (rclpy and rosbags decode the same message), and the
+    bytes up to its end decode (rosbags allows at most 3 after it)."""
+    from geometry_msgs.msg import TransformStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosbags.typesys import Stores, get_typestore
+    from tf2_msgs.msg import TFMessage
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    from snake_glider_sim.nodes.common import cdr_layout
+
+    store = get_typestore(Stores.ROS2_KILTED)
+    tf = TFMessage(transforms=[TransformStamped(child_frame_id="r1/link_2"),
+                               TransformStamped(child_frame_id="ab")])
+    tf.transforms[0].header.frame_id = "world"
+    tf.transforms[1].transform.rotation.w = 0.5
+    odom = Odometry(child_frame_id="base")
+    odom.pose.covariance[7] = 3.0
+    traj = JointTrajectory(joint_names=["a", "bc"], points=[
+        JointTrajectoryPoint(positions=[1.0, 2.0], velocities=[], accelerations=[3.0, 4.0])])
+    diag = DiagnosticArray(status=[DiagnosticStatus(level=b"\x01", name="x", values=[
+        KeyValue(key="k", value="vvv")])])
+    for msg, name in ((tf, "tf2_msgs/msg/TFMessage"), (odom, "nav_msgs/msg/Odometry"),
+                      (traj, "trajectory_msgs/msg/JointTrajectory"),
+                      (diag, "diagnostic_msgs/msg/DiagnosticArray")):
+        raw = serialize_message(msg)
+        pads, end = cdr_layout(msg)
+        assert end <= len(raw) and pads
+        for fill in (0x00, 0xFF):
+            b = bytearray(raw[:end])
+            for lo, hi in pads:
+                b[lo:hi] = bytes([fill]) * (hi - lo)
+            assert deserialize_message(bytes(b), type(msg)) == msg, name
+            store.deserialize_cdr(bytes(b), name)  # (raises on a size mismatch)
+        # four bytes short of the end is not a message any more (the end is the end)
+        with pytest.raises(Exception):
+            store.deserialize_cdr(raw[:end - 4], name)
+
+
 # ------------------------------------------------------------------ over real processes
 @pytest.fixture(scope="module")
 def glide(tmp_path_factory):

@@ -681,6 +681,58 @@ class StateEncoder:
         return bytes(buf), bytes(js), clock
 
 
+#: Sizes of the CDR primitive types (rosidl names), bytes.
+_CDR_SIZES = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, "int16": 2,
+              "uint16": 2, "wchar": 2, "int32": 4, "uint32": 4, "float": 4, "int64": 8,
+              "uint64": 8, "double": 8}
+
+
+def cdr_layout(msg):
+    """(padding ranges, end) of ``msg``'s XCDR1 serialisation, as byte offsets in the
+    serialised buffer (its 4-byte encapsulation header included): where alignment leaves
+    bytes unwritten and where the last field ends. Walks the message's own rosidl type
+    description (SLOT_TYPES), so any message type works; wide strings are not supported."""
+    from rosidl_parser import definition as d
+
+    pads = []
+
+    def align(off, k):
+        pad = (-(off - 4)) % k
+        if pad:
+            pads.append((off, off + pad))
+        return off + pad
+
+    def walk_type(t, value, off):
+        if isinstance(t, d.BasicType):
+            size = _CDR_SIZES[t.typename]
+            return align(off, size) + size
+        if isinstance(t, d.AbstractWString):
+            raise ValueError("wide strings are not supported")
+        if isinstance(t, d.AbstractString):
+            return align(off, 4) + 4 + len(value.encode("utf-8")) + 1
+        if isinstance(t, d.NamespacedType):
+            return walk(value, off)
+        items = list(value)
+        if isinstance(t, d.AbstractSequence):
+            off = align(off, 4) + 4
+        if isinstance(t.value_type, d.BasicType):
+            if items:
+                size = _CDR_SIZES[t.value_type.typename]
+                off = align(off, size) + size * len(items)
+            return off
+        for item in items:
+            off = walk_type(t.value_type, item, off)
+        return off
+
+    def walk(m, off):
+        for slot, t in zip(m.__slots__, m.SLOT_TYPES):
+            off = walk_type(t, getattr(m, slot), off)
+        return off
+
+    end = walk(msg, 4)
+    return pads, end
+
+
 class _SentinelTemplate:
     """The serialised bytes of one message, from rclpy's own serialize_message, with the
     offsets of chosen float64 fields and header stamps found by sentinel values: per period
@@ -703,7 +755,14 @@ class _SentinelTemplate:
                 getattr(slot[0], slot[1])[slot[2]] = value
         for k, stamp in enumerate(stamps):
             stamp.sec, stamp.nanosec = 0x3A5C0000 + 2 * k, 0x3A5C0001 + 2 * k
-        self.template = serialize_message(msg)
+        # rclpy's bytes with its padding zeroed and nothing after the last field: rclpy
+        # leaves its buffer's leftovers in the padding (a bag's bytes would differ from run
+        # to run) and may append bytes after the end (rosbags refuses more than 3)
+        pads, end = cdr_layout(msg)
+        raw = bytearray(serialize_message(msg)[:end])
+        for lo, hi in pads:
+            raw[lo:hi] = bytes(hi - lo)
+        self.template = bytes(raw)
         self._f64 = np.array([self._find(struct.pack("<d", v)) for v in sentinels], np.int64)
         self._sec = np.array([self._find(struct.pack("<i", t.sec)) for t in stamps], np.int64)
         self._nsec = np.array([self._find(struct.pack("<I", t.nanosec)) for t in stamps],
