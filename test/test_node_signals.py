@@ -21,9 +21,11 @@ pytestmark = pytest.mark.ros
 # A node whose timer callback takes CALLBACK_S of pure Python (where a KeyboardInterrupt can
 # land between any two bytecodes), printing when it begins and ends.
 NODE = textwrap.dedent("""
-    import sys, time
+    import faulthandler, signal, sys, time
     from rclpy.node import Node
     from snake_glider_sim.nodes import common
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # (the test's view of a hang)
 
     CALLBACK_S = float(sys.argv[1])   # < 0: a callback that never returns
     START_S = float(sys.argv[2])      # time spent building the node
@@ -45,9 +47,13 @@ NODE = textwrap.dedent("""
             else:
                 import ctypes
 
+                done = []
+
                 @ctypes.CFUNCTYPE(None)
                 def from_c():
-                    busy_for(START_S)
+                    if not done:  # (once: qsort may compare again after the lost exception)
+                        done.append(1)
+                        busy_for(START_S)
                 # (a C function that calls back: qsort of two elements, one comparison)
                 libc = ctypes.CDLL(None)
                 compare = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p)(
@@ -98,9 +104,11 @@ def _finish(proc, timeout=60):
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGUSR1)  # (faulthandler: every thread's stack to stderr)
+        time.sleep(2.0)
         proc.kill()
         out, err = proc.communicate()
-        raise AssertionError(f"node still running {timeout} s after SIGINT: {err[-800:]}")
+        raise AssertionError(f"node still running {timeout} s after the signal: {err[-3000:]}")
     return proc.returncode, out.split(), err
 
 
@@ -142,7 +150,9 @@ def test_a_signal_during_start_up_stops_with_one_line(sig, how):
     assert rc == 128 + sig, (rc, err[-2000:])
     assert err.strip().splitlines() == [f"interrupted by {sig.name} during start-up"], \
         err[-2000:]
-    assert "spinning" not in lines
+    # (in a ctypes callback the signal's exception is lost and the start-up goes on to its
+    # end: the node is built, then stopped before it spins)
+    assert "begin" not in lines and ("spinning" not in lines or how != "python"), lines
 
 
 def test_sigterm_while_spinning_lets_the_callback_finish():

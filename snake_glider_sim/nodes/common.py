@@ -186,8 +186,9 @@ class Interrupted(Exception):
 
 
 class SignalPolicy:
-    """Python's SIGINT and SIGTERM handler of a node process (installed by run_node before
-    rclpy.init, so that rclpy's own handler, which shuts the context down, runs first and
+    """Python's SIGINT and SIGTERM handler of a node process (installed by run_node, which
+    starts rclpy without its signal handlers; spin_until_shutdown installs them when the
+    node spins, and then rclpy's handler, which shuts the context down, runs first and
     chains here).
 
     Before spinning (start-up, which may compile kernels for tens of seconds) either signal
@@ -249,6 +250,12 @@ def spin_until_shutdown(node, signals=None):
 
     try:
         if signals is not None:
+            # rclpy's handlers from now on (run_node started without them): they shut the
+            # context down, which ends the spin, and chain to the SignalPolicy (installed
+            # first: a signal in between raises, as during the start-up)
+            from rclpy.signals import SignalHandlerOptions, install_signal_handlers
+
+            install_signal_handlers(SignalHandlerOptions.ALL)
             signals.spinning = True
         rclpy.spin(node)
     except (KeyboardInterrupt, Interrupted, ExternalShutdownException):
@@ -466,7 +473,14 @@ def run_node(node_factory, argv=None):
         signals.install()
     if problem is None:
         try:
-            rclpy.init(args=args)
+            # Without rclpy's signal handlers until the node spins: under load its handler
+            # thread sometimes did not pass the first SIGINT of the start-up on (the node
+            # went on compiling; fresh-clone CI, test_node_signals); the SignalPolicy
+            # alone stops a start-up. spin_until_shutdown installs rclpy's.
+            from rclpy.signals import SignalHandlerOptions
+
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO
+                       if signals is not None else None)
         except Interrupted as exc:
             print(f"interrupted by {exc} during start-up", file=sys.stderr)
             return 128 + exc.signum
