@@ -55,3 +55,11 @@ def invariants(sol, t, n, link_mass, link_length, inertia, gravity, h=1e-4):
 def joint_angles(x, n):
     theta = np.concatenate(([0.0], x[12:12 + n - 1]))
     return np.diff(theta)
+
+
+def quaternion_rotation(q):
+    """Rotation matrix of a unit quaternion (x, y, z, w), written out here (not the code's)."""
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])

@@ -163,3 +163,11 @@ def foxglove_decode(mcap_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-2000:])
     return json.loads(r.stdout)
+
+
+def without_repeats(items):
+    """``items`` without the repeats of a message straight after it: while it waits for a
+    command the sim repeats its state (the same bytes: the initial one until the first
+    command, how many times depending on start-up; any other whose answer is late on a
+    loaded machine)."""
+    return [x for i, x in enumerate(items) if i == 0 or x != items[i - 1]]

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_helpers import Monitor, bag_mcap, executor, new_domain, spin_for, stamp, start, stop
+from ros_helpers import (Monitor, bag_mcap, executor, new_domain, spin_for, stamp, start, stop,
+                         without_repeats)
 
 
 # ------------------------------------------------------------------ library (no ROS)
@@ -147,13 +148,6 @@ def test_trajectory_bytes_are_rclpys_without_its_leftovers():
 # ------------------------------------------------------------------ real processes
 
 
-def _without_repeats(states):
-    """The states without repeats: while it waits for a command the sim repeats its state
-    (the same bytes: the initial one until the first command, how many times depending on
-    start-up; any other whose answer is late on a loaded machine)."""
-    return [x for i, x in enumerate(states) if i == 0 or x != states[i - 1]]
-
-
 def _states_of(folder):
     from mcap.reader import make_reader
 
@@ -189,7 +183,7 @@ def test_lockstep_glide_is_the_same_with_trajectories_and_with_commands(tmp_path
     counts = {c.topic: summary.statistics.channel_message_counts.get(i, 0)
               for i, c in summary.channels.items()}
     assert counts["/joint_trajectory"] >= 100 and counts.get("/joint_command", 0) == 0, counts
-    a, b = (_without_repeats(_states_of(bags[k])) for k in ("joint_trajectory", "joint_command"))
+    a, b = (without_repeats(_states_of(bags[k])) for k in ("joint_trajectory", "joint_command"))
     assert len(a) == len(b) == 101  # the initial state, then 100 steps
     assert a == b
     _field_tools_read_the_trajectories(bags["joint_trajectory"], counts, tmp_path)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ros_helpers import bag_mcap, new_domain, published_count, start, stop
+from ros_helpers import bag_mcap, new_domain, published_count, start, stop, without_repeats
 
 pytestmark = pytest.mark.ros
 
@@ -72,20 +72,15 @@ def test_same_bag_twice(tmp_path, controller, n, params, end):
     # initial state until the controller's first command (how many times depends on
     # start-up), and any state whose answer is that late (a loaded machine), the same
     # message each time. Without the repeats: one message per step, the same in both runs.
-    sa, sb = _without_repeats(sa), _without_repeats(sb)
+    sa, sb = without_repeats(sa), without_repeats(sb)
     assert [s[2] for s in sa] == [s[2] for s in sb] == list(range(int(round(end * 100)) + 1))
     assert sa == sb
     assert Path(a).name != Path(b).name
     # The robot's /tf and /odom too, byte for byte (their templates' padding is zeroed:
     # rclpy leaves its buffer's leftovers there), published with each state.
     for topic in ("/tf", "/odom"):
-        ra, rb = (_without_repeats(_payloads(x, topic)) for x in (a, b))
+        ra, rb = (without_repeats(_payloads(x, topic)) for x in (a, b))
         assert len(ra) == len(rb) == len(sa) and ra == rb, topic
-
-
-def _without_repeats(items):
-    """``items`` without the repeats of a message straight after it."""
-    return [x for i, x in enumerate(items) if i == 0 or x != items[i - 1]]
 
 
 def _payloads(folder, topic):

@@ -5,6 +5,7 @@ import sys
 
 import pytest
 
+from kinematics_ref import quaternion_rotation
 from ros_helpers import REPO, ros_env
 
 EXAMPLE = os.path.join(REPO, "bags", "example", "lqr_n3_3s")  # a rosbag2 bag folder
@@ -168,16 +169,6 @@ def test_metadata_yaml_that_lies_is_not_followed(tmp_path):
 
 
 # ------------------------------------------------------------------ the robot model (URDF)
-def _rotation(q):
-    """Rotation matrix of a unit quaternion (x, y, z, w), written out here (not the code's)."""
-    import numpy as np
-
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
 def _rrd_columns(rrd, prefix):
     """{entity: [(sim time ns or None, {component: first instance})]} of the entities under
     ``prefix``, read with Rerun's own reader."""
@@ -249,7 +240,7 @@ def test_replay_draws_the_recorded_urdf_driven_by_the_states(tmp_path):
     worst = 0.0
     for t, msg in states.items():
         assert base[t]["Transform3D:parent_frame"] == "tf#/world"
-        R = _rotation(base[t]["Transform3D:quaternion"])
+        R = quaternion_rotation(base[t]["Transform3D:quaternion"])
         p = np.array(base[t]["Transform3D:translation"], dtype=float)
         points = [p]
         for k, j in enumerate(joints, start=2):
@@ -257,7 +248,7 @@ def test_replay_draws_the_recorded_urdf_driven_by_the_states(tmp_path):
             assert (row["Transform3D:parent_frame"], row["Transform3D:child_frame"]) == \
                 (f"link_{k - 1}", f"link_{k}")
             p = p + R @ np.array(row["Transform3D:translation"], dtype=float)
-            R = R @ _rotation(row["Transform3D:quaternion"])
+            R = R @ quaternion_rotation(row["Transform3D:quaternion"])
             points.append(p)
         expected = np.array([[q.x, q.y, q.z] for q in msg.link_points[:n]])
         worst = max(worst, float(np.abs(np.array(points) - expected).max()))

@@ -15,15 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kinematics_ref import quaternion_rotation
 from ros_helpers import Monitor, bag_mcap, executor, foxglove_decode, new_domain, start, stop
-
-
-def _rotation(q):
-    """Rotation matrix of a unit quaternion (x, y, z, w), written out here (not the code's)."""
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def _urdf(text):
@@ -59,7 +52,7 @@ def test_urdf_parses_and_its_kinematics_are_the_chains(n):
         q = model.joint_positions(x[s["theta"]])
         robot.update_cfg(dict(zip(model.joint_names, q)))
         tel = model.telemetry(x, still_air=True)
-        R, head = _rotation(tel.quaternion), x[s["position"]]
+        R, head = quaternion_rotation(tel.quaternion), x[s["position"]]
         points = []
         for k in range(1, n + 1):
             T = robot.get_transform(f"r7/link_{k}", "r7/base_link")
@@ -184,7 +177,7 @@ def test_recorded_tf_and_odometry_are_the_chain(glide):
         for ts in msg.transforms:
             tr, rot = ts.transform.translation, ts.transform.rotation
             p = p + R @ [tr.x, tr.y, tr.z]
-            R = R @ _rotation([rot.x, rot.y, rot.z, rot.w])
+            R = R @ quaternion_rotation([rot.x, rot.y, rot.z, rot.w])
             composed.append(p)
         composed.append(p + R @ [-L, 0.0, 0.0])
         np.testing.assert_allclose(composed, points, rtol=0, atol=1e-12)
@@ -192,7 +185,7 @@ def test_recorded_tf_and_odometry_are_the_chain(glide):
         js = joints[t]
         robot.update_cfg(dict(zip(js.name, js.position)))
         pose = odom[t].pose.pose
-        R0 = _rotation([pose.orientation.x, pose.orientation.y, pose.orientation.z,
+        R0 = quaternion_rotation([pose.orientation.x, pose.orientation.y, pose.orientation.z,
                         pose.orientation.w])
         p0 = np.array([pose.position.x, pose.position.y, pose.position.z])
         from_urdf = [p0 + R0 @ robot.get_transform(f"link_{k}", "base_link")[:3, 3]
