@@ -24,6 +24,13 @@ def _wait_for_text(path, text, timeout):
     return False
 
 
+def _flying_lines(path):
+    """The status lines that say flying, after the first command's line."""
+    text = path.read_text()
+    after = text.split("first command, from", 1)[-1]
+    return [x for x in after.splitlines() if "real time, flying" in x]
+
+
 def test_sim_console_tells_waiting_flying_reset_and_toppled(tmp_path):
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
@@ -47,10 +54,20 @@ def test_sim_console_tells_waiting_flying_reset_and_toppled(tmp_path):
                     ("-r", "__ns:=/by_hand"))
         assert _wait_for_text(log, "first command, from /by_hand/lqr on /by_hand/joint_command:"
                                    " flying", 120), log.read_text()
-        assert _wait_for_text(log, "real time, flying", 30), log.read_text()
-        line = [x for x in log.read_text().splitlines() if "real time, flying" in x][-1]
-        rate = float(line.split(" states/s")[0].split(", ")[-1])
-        assert 20 < rate < 150, line  # (100 Hz at real time, give or take a loaded machine)
+        # The first "flying" line's console period began while waiting (no states then): the
+        # second is flight throughout. Its figures must agree with each other whatever the
+        # machine's speed: states/s = rate_hz (100) x the real-time factor, to the printed
+        # digits (states/s rounded to 0.5, the factor to 0.005, i.e. 0.5 states/s); and a
+        # real-time run is not faster than real time (a tick of jitter in 0.5 s: 102).
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60 and len(_flying_lines(log)) < 2:
+            time.sleep(0.1)
+        lines = _flying_lines(log)
+        assert len(lines) >= 2, log.read_text()
+        rate = float(lines[1].split(" states/s")[0].split(", ")[-1])
+        factor = float(lines[1].split("x real time")[0].split(", ")[-1])
+        assert 0 < rate < 150, lines[1]
+        assert abs(rate - 100.0 * factor) <= 1.0 + 1e-9, lines[1]
         # A reset by the service, then a topple (stop the controller; not waiting for the
         # next one's first command; reset tilted).
         assert stop(lqr) == 0
