@@ -8,7 +8,8 @@ import pytest
 from snake_glider_sim.analysis.cli import main
 from snake_glider_sim.analysis.studies import (PASSIVE_COLUMNS, SWEEP_COLUMNS,
                                                min_passive_frequency,
-                                               min_stabilising_amplitude, read_rows)
+                                               min_stabilising_amplitude)
+from snake_glider_sim.analysis.tables import read_rows
 
 
 def run(study, out, *extra):

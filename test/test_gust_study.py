@@ -9,7 +9,7 @@ from snake_glider_sim.analysis.cli import main
 from snake_glider_sim.analysis.gust import (CONTROL_DT_S, DIRECTIONS, GUST_DEFAULTS,
                                             GUST_QUICK, HEADING_LAWS, LIMIT_COLUMNS, N_SUB,
                                             RUN_COLUMNS, _Case, gust_wind, setup)
-from snake_glider_sim.analysis.studies import read_rows
+from snake_glider_sim.analysis.tables import read_rows
 from snake_glider_sim.model import ChainModel, simulate
 from snake_glider_sim.model.heading import com_velocity
 from snake_glider_sim.model.simulate import DIVERGENCE_ANGLE_DEG, rk4_step

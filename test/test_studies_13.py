@@ -7,7 +7,7 @@ import pytest
 from snake_glider_sim.analysis.cli import main
 from snake_glider_sim.analysis.steering import (BASIN_COLUMNS, HEADING_COLUMNS, MIRROR_COLUMNS,
                                                 PHASE_COLUMNS, YAW_COLUMNS, run_metrics)
-from snake_glider_sim.analysis.studies import read_rows
+from snake_glider_sim.analysis.tables import read_rows
 
 from test_analysis import png_ok, run
 

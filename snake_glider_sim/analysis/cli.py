@@ -27,6 +27,8 @@ from ..model import ModelInputError
 from ..model.chain import MAX_LINKS
 from ..model.lqr import BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT
 from ..model.simulate import MAX_T_FINAL_S
+from . import gust, steering, studies
+from .runner import SweepRunner
 
 #: Most trajectories one run may ask for (the product of its grid and list sizes).
 MAX_TRAJECTORIES = 1_000_000
@@ -266,10 +268,16 @@ def check_output(path):
                               f"{': ' + exc.strerror if exc.strerror else ''})") from None
 
 
-def main(argv=None):
-    from .runner import SweepRunner
-    from .studies import STUDIES
+#: The studies by name: each ``run(opts, runner)`` returns its summary lines.
+STUDIES = {
+    "fixed-point": studies.run_fixed_point, "response": studies.run_response,
+    "basin": studies.run_basin, "amplitude": studies.run_amplitude,
+    "frequency": studies.run_frequency, "passive": studies.run_passive,
+    "yaw-rate": steering.run_yaw_rate, "heading": steering.run_heading, "gust": gust.run_gust,
+}
 
+
+def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         args = resolve(args)

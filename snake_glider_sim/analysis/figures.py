@@ -6,7 +6,7 @@ import numpy as np
 GREEN, ORANGE = "#4daf4a", "#ff7f00"
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -15,10 +15,10 @@ def _plt():
     return plt
 
 
-def _save(fig, path):
+def save(fig, path):
     # Fixed metadata so the same data give the same file.
     fig.savefig(path, dpi=110, bbox_inches="tight", metadata={"Software": None})
-    _plt().close(fig)
+    pyplot().close(fig)
 
 
 def _edges(v):
@@ -32,7 +32,7 @@ def _edges(v):
 def basin(path, phi, psi, maps, amplitudes):
     """Figure 4: colour = minimum normalised amplitude, black = nothing stabilises, dashed =
     border of the LQR-alone region."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib import colors
 
     fig, axes = plt.subplots(1, len(maps), figsize=(5.2 * len(maps), 4.4), squeeze=False)
@@ -49,12 +49,12 @@ def basin(path, phi, psi, maps, amplitudes):
         ax.set_ylabel("psi_i (deg)")
         fig.colorbar(im, ax=ax, label="min. normalised amplitude")
     fig.suptitle("Basin of stability (figure 4): dashed = LQR alone, black = none found")
-    _save(fig, path)
+    save(fig, path)
 
 
 def amplitude(path, phis, psi, amps, maps):
     """Figure 5: stable (green) / diverged (orange) over psi_i x amplitude, per phi_i."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.colors import ListedColormap
 
     ns = list(maps)
@@ -72,12 +72,12 @@ def amplitude(path, phis, psi, amps, maps):
             if c == 0:
                 ax.set_ylabel("normalised amplitude")
     fig.suptitle("Figure 5: green converged, orange diverged")
-    _save(fig, path)
+    save(fig, path)
 
 
 def frequency(path, freqs, pct):
     """Figure 6: stabilisable percentage of the grid against frequency."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 4.0))
     for n, p in pct.items():
         ax.plot(freqs, p, "o-", label=f"n = {n}")
@@ -87,13 +87,13 @@ def frequency(path, freqs, pct):
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title("Figure 6: basin size against frequency")
-    _save(fig, path)
+    save(fig, path)
 
 
 def frequency_curves(path, phi, psi, curves, curve_phis):
     """Figure 7: minimum amplitude against psi_i, one curve per phi_i, one panel per
     frequency (rows: n). Gaps: no stabilising amplitude."""
-    plt = _plt()
+    plt = pyplot()
     ns = list(curves)
     freqs = list(curves[ns[0]])
     fig, axes = plt.subplots(len(ns), len(freqs), figsize=(2.6 * len(freqs), 2.6 * len(ns)),
@@ -112,12 +112,12 @@ def frequency_curves(path, phi, psi, curves, curve_phis):
                 ax.set_ylabel("min. amplitude")
     axes[0, 0].legend(fontsize=7)
     fig.suptitle("Figure 7: minimum stabilising amplitude")
-    _save(fig, path)
+    save(fig, path)
 
 
 def passive(path, links, freqs, rows, ex, n_ex, f_ex):
     """Figure 8A (n x frequency map) and 8C-F (one run)."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.colors import ListedColormap
 
     fig = plt.figure(figsize=(13, 8))
@@ -156,12 +156,12 @@ def passive(path, links, freqs, rows, ex, n_ex, f_ex):
         ax.legend(fontsize=8)
         ax.set_title(title, fontsize=9)
     fig.suptitle("Figure 8: kinematic undulation alone")
-    _save(fig, path)
+    save(fig, path)
 
 
 def fixed_point(path, shapes):
     """Figure 3A/B: shape (top view of the chain plane) and in-plane CoM velocity."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(shapes), figsize=(4.5 * len(shapes), 4.2), squeeze=False)
     for ax, (n, (pts, v)) in zip(axes[0], shapes.items()):
         com = ((pts[:-1] + pts[1:]) / 2).mean(axis=0)  # equal links: mean of the centres
@@ -175,12 +175,12 @@ def fixed_point(path, shapes):
         ax.set_ylabel("Y (m)")
         ax.legend(fontsize=8, loc="best")
     fig.suptitle("Figure 3A/B: fixed-point shapes (gravity out of the page)")
-    _save(fig, path)
+    save(fig, path)
 
 
 def response(path, series, ns):
     """Figure 3C-F: Euler angles and CoM velocities, LQR solid, torque undulation dashed."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, len(ns), figsize=(5.5 * len(ns), 7), squeeze=False,
                              sharex=True)
     for c, n in enumerate(ns):
@@ -198,13 +198,13 @@ def response(path, series, ns):
         axes[0, c].legend(fontsize=8)
         axes[1, c].legend(fontsize=8)
     fig.suptitle("Figure 3C-F: LQR (solid) and LQR + torque undulation (dashed)")
-    _save(fig, path)
+    save(fig, path)
 
 
 def yaw_rate(path, amps, freqs, maps, ns):
     """Mean yaw rate of torque undulation over amplitude x frequency, per n: h (left) and
     -h minus h (right); black contour = zero rate, grey = diverged."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib import colors
 
     fig, axes = plt.subplots(len(ns), 2, figsize=(11, 4.2 * len(ns)), squeeze=False)
@@ -233,13 +233,13 @@ def yaw_rate(path, amps, freqs, maps, ns):
         ax.set_xlabel("undulation frequency (Hz)")
     fig.suptitle("Yaw drift of torque undulation from the fixed point (heading = direction of "
                  "the horizontal CoM velocity)")
-    _save(fig, path)
+    save(fig, path)
 
 
 def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
     """Heading control: turned angle and tilt against time for each goal (per n and law),
     and the upright / reached map over figure 4's grid for the basin goal."""
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.colors import ListedColormap
 
     fig, axes = plt.subplots(len(ns), 2 + len(laws), figsize=(4.6 * (2 + len(laws)),
@@ -287,4 +287,4 @@ def heading(path, series, ns, laws, goals, phi, psi, brows, basin_goal):
                bbox_to_anchor=(0.5, -0.02 - 0.012 * len(goals)))
     fig.suptitle("Heading control by switched torque undulation (paper, section 4) and by a "
                  "yaw term in the LQR")
-    _save(fig, path)
+    save(fig, path)

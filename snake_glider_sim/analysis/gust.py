@@ -60,7 +60,7 @@ from ..model.simulate import (DIVERGENCE_ANGLE_DEG, FEEDBACKS, passive_initial_s
                               rk4_period, simulate_batch)
 from ..model.wind import (DEFAULT_ENCOUNTER_SPEED_M_S, MAX_GUST_LENGTH_M, MAX_SPEED_M_S,
                           MIN_GUST_DURATION_S, Gust, Wind)
-from .runner import chunked
+from .tables import chunked, write_rows
 
 #: Controllers of the study: name -> (link number, how it is flown).
 CONTROLLERS = {"lqr": 3, "torque_undulation": 3, "heading_hold": 3, "heading_hold_yaw": 3,
@@ -344,7 +344,6 @@ class _Case:
 
 def run_gust(opts, runner):
     """The gust study: writes gust.csv, gust_runs.csv, gust.png; returns the summary lines."""
-    from .studies import write_rows
 
     lengths, peaks = check_options(opts)
     tol = float(opts.tolerance_m_s)
@@ -457,9 +456,9 @@ def figure(path, rows, controllers, directions, grid_max, encounter):
     """Survivable peak against gust length, one panel per direction, one line per
     controller (open triangle: censored, the limit is above the grid; black star: survival
     not monotone in the peak)."""
-    from .figures import _plt, _save
+    from .figures import pyplot, save
 
-    plt = _plt()
+    plt = pyplot()
     from matplotlib.ticker import NullFormatter, ScalarFormatter
 
     fig, axes = plt.subplots(1, len(directions), figsize=(4.3 * len(directions), 4.0),
@@ -499,4 +498,4 @@ def figure(path, rows, controllers, directions, grid_max, encounter):
     fig.suptitle(f"Gust rejection: largest 1-cosine gust survived (80 deg criterion; bar: up "
                  f"to the first failure; black star: a stronger grid gust survived; open "
                  f"triangle: all peaks up to {grid_max:g} m/s survived)", fontsize=10)
-    _save(fig, path)
+    save(fig, path)

@@ -32,6 +32,8 @@ import numpy as np
 from ..model import ChainModel, ModelInputError, torque_undulation_controller
 from ..model.lqr import default_weights
 from .cells import kinematic_undulation_outcomes, torque_undulation_outcomes
+from .gust import evaluate_gust
+from .steering import EVALUATORS
 
 #: Seconds to wait for a Dask scheduler (--scheduler) to answer before giving up.
 SCHEDULER_TIMEOUT_S = 15.0
@@ -84,11 +86,7 @@ def evaluate(task, single_thread=True):
                                              task["t_final"], forward=task["forward"],
                                              link1_in_wave=task["link1_in_wave"])
     if kind == "gust":
-        from .gust import evaluate_gust
-
         return evaluate_gust(task)
-    from .steering import EVALUATORS
-
     if kind in EVALUATORS:
         return EVALUATORS[kind](task)
     raise ModelInputError(f"unknown task kind {kind!r}")
@@ -246,8 +244,3 @@ def _size(task):
         if key in task:
             return len(task[key])
     return 1
-
-
-def chunked(rows, size):
-    """Split a list of rows into chunks of at most ``size``."""
-    return [rows[i:i + size] for i in range(0, len(rows), size)]

@@ -30,7 +30,7 @@ from ..model.heading import (HeadingController, flipped_h, heading, mean_yaw_rat
 from ..model.lqr import default_weights, undulation_alpha
 from ..model.simulate import DIVERGENCE_ANGLE_DEG
 from . import figures
-from .runner import chunked
+from .tables import below_limit, chunked, frange, percent, write_rows
 
 #: Columns of yaw_rate.csv.
 YAW_COLUMNS = ("n", "h_sign", "amplitude", "frequency_hz", "yaw_rate_deg_s",
@@ -250,7 +250,6 @@ def _common(opts):
 
 
 def run_yaw_rate(opts, runner):
-    from .studies import frange, write_rows
 
     amps, freqs = frange(opts.amplitudes), frange(opts.frequencies_hz)
     if amps[0] <= 0:
@@ -353,7 +352,6 @@ def run_yaw_rate(opts, runner):
 
 # ---------------------------------------------------------------------------- heading study
 def run_heading(opts, runner):
-    from .studies import _below_limit, frange, percent, write_rows
 
     goals = [float(g) for g in opts.goals_deg]
     if any(g == 0 or abs(g) > 180 for g in goals):
@@ -401,7 +399,7 @@ def run_heading(opts, runner):
                                               f"turn input on {100 * share:.0f} % of the time"))
     # Upright share over figure 4's grid while turning to the basin goal, and LQR alone.
     cells = np.array([[p, s] for p in phi for s in psi])
-    low = _below_limit(phi, psi).ravel()
+    low = below_limit(phi, psi).ravel()
     brows = []
     for n in opts.n:
         for law in ["lqr"] + laws:

@@ -8,7 +8,6 @@ frequency) are plain functions of the rows, so the tests can check them.
 """
 from __future__ import annotations
 
-import csv
 import os
 
 import numpy as np
@@ -20,56 +19,10 @@ from ..model.lqr import default_weights
 from ..model.simulate import DIVERGENCE_ANGLE_DEG, passive_initial_state
 from . import figures
 from .cells import OUTCOME, TORQUE_CELL, grid_cells
-from .runner import chunked
+from .tables import below_limit, chunked, frange, percent, write_rows
 
 #: Columns of the data file of a sweep.
 SWEEP_COLUMNS = ("n",) + TORQUE_CELL + OUTCOME
-
-
-def frange(spec):
-    """(start, stop, step) inclusive of stop, rounded so that the grid is exact in decimal."""
-    start, stop, step = spec
-    if step <= 0 or stop < start:
-        raise ValueError(f"range {start} {stop} {step}: need step > 0 and stop >= start")
-    return np.round(np.arange(start, stop + step / 2, step), 10)
-
-
-def write_rows(path, columns, rows):
-    """CSV with a header; floats written with repr (round-trip exact, deterministic)."""
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(columns)
-        for r in rows:
-            w.writerow([_fmt(v) for v in r])
-
-
-def _fmt(v):
-    if isinstance(v, (bool, np.bool_)):
-        return int(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if v.is_integer() and abs(v) < 1e15:
-            return int(v)
-        return "nan" if np.isnan(v) else repr(v)
-    return v
-
-
-def read_rows(path):
-    """The CSV back as a dict of float arrays (the tests and replotting use it)."""
-    with open(path) as fh:
-        reader = csv.reader(fh)
-        header = next(reader)
-        data = [row for row in reader]
-    out = {}
-    for k, name in enumerate(header):
-        col = [row[k] for row in data]
-        try:
-            out[name] = np.array(col, dtype=float)
-        except ValueError:
-            out[name] = np.array(col)
-    return out
 
 
 # ---------------------------------------------------------------------------- torque sweeps
@@ -116,10 +69,6 @@ def _index(grid, value):
     return int(k[0]) if k.size else None
 
 
-def percent(mask):
-    return 100.0 * float(np.mean(mask))
-
-
 def lqr_border(amin, phi):
     """Per psi_i, the largest phi_i up to which LQR alone stabilises every phi_i (deg)."""
     lqr = amin == 0.0
@@ -129,13 +78,6 @@ def lqr_border(amin, phi):
         border.append(phi[ok[0] - 1] if ok.size and ok[0] > 0 else (np.nan if ok.size
                                                                     else phi[-1]))
     return np.array(border)
-
-
-def _below_limit(phi, psi):
-    """(len(phi), len(psi)) mask of the starts with |phi_i|, |psi_i| below the 80 deg limit
-    (the others have reached it at t = 0)."""
-    return (np.abs(phi) < DIVERGENCE_ANGLE_DEG)[:, None] & \
-        (np.abs(psi) < DIVERGENCE_ANGLE_DEG)[None, :]
 
 
 def run_basin(opts, runner):
@@ -148,7 +90,7 @@ def run_basin(opts, runner):
         amin = min_stabilising_amplitude(rows, phi, psi, amps)
         maps[n] = amin
         border = lqr_border(amin, phi)
-        low = _below_limit(phi, psi)
+        low = below_limit(phi, psi)
         lines += [
             f"n = {n}: {cells.shape[0]} trajectories ({len(phi)} phi_i x {len(psi)} psi_i x "
             f"{len(amps)} amplitudes, {opts.frequency_hz:g} Hz; amplitude 1 = "
@@ -201,7 +143,7 @@ def run_frequency(opts, runner):
         rows = torque_sweep(opts, runner, n, cells, f"frequency n={n}")
         all_rows.append(rows)
         pct[n], curves[n], pct_low = [], {}, []
-        low = _below_limit(phi, psi)
+        low = below_limit(phi, psi)
         for f in freqs:
             amin = min_stabilising_amplitude(rows, phi, psi, amps, f)
             pct[n].append(percent(np.isfinite(amin)))
@@ -375,31 +317,3 @@ def run_response(opts, runner):
     write_rows(os.path.join(opts.output, "response.csv"), cols, rows)
     figures.response(os.path.join(opts.output, "response.png"), series, list(opts.n))
     return lines
-
-
-def _run_yaw_rate(opts, runner):
-    from .steering import run_yaw_rate
-
-    return run_yaw_rate(opts, runner)
-
-
-def _run_heading(opts, runner):
-    from .steering import run_heading
-
-    return run_heading(opts, runner)
-
-
-STUDIES = {
-    "fixed-point": run_fixed_point, "response": run_response, "basin": run_basin,
-    "amplitude": run_amplitude, "frequency": run_frequency, "passive": run_passive,
-    "yaw-rate": _run_yaw_rate, "heading": _run_heading,
-}
-
-
-def _run_gust(opts, runner):
-    from .gust import run_gust
-
-    return run_gust(opts, runner)
-
-
-STUDIES["gust"] = _run_gust

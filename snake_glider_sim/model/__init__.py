@@ -26,10 +26,10 @@ from .airfoil import CoefficientTable
 from .chain import ChainModel, StateFields, Telemetry, velocity_aligned_angles
 from .errors import ModelInputError
 from .fixed_point import (DEFAULT_FAMILY_MEMBER, FixedPoint, family_member, find_fixed_points,
-                          glide_angle_of_attack, select_fixed_point)
+                          glide_angle_of_attack)
 from .gait import TravellingWaveGait
 from .lqr import (LQRController, control_effort, default_weights, linearize, lqr_controller,
-                  torque_undulation_controller, undulation_alpha)
+                  select_fixed_point, torque_undulation_controller, undulation_alpha)
 from .parameters import Parameters
 from .simulate import (DIVERGENCE_ANGLE_DEG, BatchResult, Trajectory, initial_state, simulate,
                        simulate_batch)

@@ -59,17 +59,13 @@ import numpy as np
 
 from .errors import ModelInputError
 from .parameters import Parameters
-from .plant import check_links, describe, joint_matrix, reduced_indices, strip_offsets
+from .plant import MAX_LINKS, check_links, describe, joint_matrix, reduced_indices, strip_offsets
 from .wind import Wind
 
 _Z = np.array([0.0, 0.0, 1.0])
 #: Implementations of the right-hand side: "fast" (compiled, :mod:`.fast`) and "reference"
 #: (the NumPy code in this module, the readable statement and the tests' oracle).
 BACKENDS = ("fast", "reference")
-#: Largest chain ChainModel builds (links). Memory and time grow with n^2 (the (n, n-1) shape
-#: Jacobian; one right-hand side call at n = 1000 takes about a second); the ROS nodes accept
-#: 2..100 (nodes.common.MAX_LINKS), bag files up to 1000.
-MAX_LINKS = 1000
 
 
 def _skew_batch(a):

@@ -22,7 +22,7 @@ family is parametrised here by
   with ``delta = atan2(v_x, v_y)``).
 
 :func:`find_fixed_points` searches the general equations from many starting guesses (it
-finds members of this family and whatever else exists); :func:`select_fixed_point` applies
+finds members of this family and whatever else exists); :func:`~.lqr.select_fixed_point` applies
 the paper's rule ("the one having the farthest dominant pole from the origin") over a grid of
 family members. The member used by default for each n is stored in
 ``DEFAULT_FAMILY_MEMBER`` (see REPRODUCTION/README for how it was chosen) and is a parameter
@@ -42,7 +42,7 @@ from .errors import ModelInputError
 #: Spurious roots: angles of attack above this (from the table extension) are rejected.
 MAX_FIXED_POINT_AOA_DEG = 60.0
 
-#: Default family member per n: (sweep_deg, pattern). Chosen by select_fixed_point on the
+#: Default family member per n: (sweep_deg, pattern). Chosen by lqr.select_fixed_point on the
 #: grid SELECTION_SWEEPS_DEG x all non-folding patterns, default LQR weights and
 #: rule='closed_loop' (test/test_fixed_point.py re-runs that selection). Other n: default_member.
 DEFAULT_FAMILY_MEMBER = {
@@ -68,7 +68,7 @@ class FixedPoint:
     family : tuple or None
         (sweep_deg, pattern) if the point is a member of the equal-angle family.
     open_loop_poles : ndarray or None
-        Eigenvalues of A (filled by :func:`select_fixed_point` / on request).
+        Eigenvalues of A (filled by :func:`~.lqr.select_fixed_point` / on request).
     all_solutions : list
         Other solutions found alongside (from :func:`find_fixed_points`), if any.
     """
@@ -241,57 +241,3 @@ def dominant_pole(poles):
     """The pole with the largest real part (the slowest, or the most unstable, mode)."""
     poles = np.asarray(poles)
     return poles[np.argmax(poles.real)]
-
-
-#: A closed loop whose dominant pole has a real part above this (1/s) is not counted as
-#: asymptotically stable (the family direction leaves a numerically zero pole when the LQR
-#: cannot move it, e.g. for a straight chain).
-NEUTRAL_POLE_TOL = 1e-3
-
-
-#: Default selection grid: the half of the family whose velocity has a backward component
-#: along link 1 (v_x < 0). On the other half (v_x > 0) the rule's pick for n = 3,
-#: (45 deg, 'Ba'), has an LQR basin that misses the paper's figure-3 start (it settles at
-#: phi = -27 deg); see README "Fixed point".
-SELECTION_SWEEPS_DEG = np.arange(-85.0, -4.0, 5.0)
-
-
-@one_blas_thread
-def select_fixed_point(model, sweeps_deg=SELECTION_SWEEPS_DEG, patterns=None,
-                       rule="closed_loop", Q=None, R=None):
-    """Apply the paper's rule over a grid of equal-angle family members.
-
-    Among the members whose LQR closed loop is asymptotically stable, pick the one whose
-    dominant pole is farthest from the origin (section 2.5). ``rule='closed_loop'`` (default)
-    uses the poles of A - B K, i.e. the member with the fastest slowest mode;
-    ``rule='open_loop'`` uses the unstable pole of A (the most unstable member).
-
-    Returns ``(best, table)``: the chosen FixedPoint (with poles filled in) and a list of
-    rows ``(sweep_deg, pattern, open-loop dominant pole, closed-loop dominant pole)``.
-    """
-    from .lqr import lqr_controller
-
-    if rule not in ("closed_loop", "open_loop"):
-        raise ModelInputError(f"rule must be 'closed_loop' or 'open_loop', got {rule!r}")
-    patterns = non_folding_patterns(model.n) if patterns is None else patterns
-    best, best_score, table = None, -np.inf, []
-    for sweep in sweeps_deg:
-        for pattern in patterns:
-            fp = family_member(model, float(sweep), pattern)
-            try:
-                ctrl = lqr_controller(model, fp, Q=Q, R=R)
-            except (np.linalg.LinAlgError, ValueError, ArithmeticError):
-                continue  # not stabilisable (e.g. a straight chain)
-            ol = np.linalg.eigvals(ctrl.A)
-            cl = ctrl.closed_loop_poles
-            d_ol, d_cl = dominant_pole(ol), dominant_pole(cl)
-            table.append((float(sweep), pattern, d_ol, d_cl))
-            if d_cl.real >= -NEUTRAL_POLE_TOL:
-                continue  # LQR leaves a neutral mode
-            score = abs(d_cl) if rule == "closed_loop" else abs(d_ol)
-            if score > best_score:
-                fp.open_loop_poles, fp.closed_loop_poles = ol, cl
-                best, best_score = fp, score
-    if best is None:
-        raise ModelInputError("no family member on the grid has a stabilisable fixed point")
-    return best, table

@@ -7,34 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ModelInputError
+from .errors import ModelInputError, check_number
+from .plant import MAX_LINKS
 
 #: Largest undulation frequency of a gait, Hz (the paper's are 0..2.5 Hz; above this the
 #: accelerations A (2 pi f)^2 and the step sizes they need are beyond any glide).
 MAX_FREQUENCY_HZ = 100.0
 #: Largest wave amplitude A, rad (the paper's pi/2; beyond pi the shape angles wrap around).
 MAX_AMPLITUDE_RAD = float(np.pi)
-
-
-def check_number(value, name, lo, hi, unit):
-    """``value`` as a float if it is a real number within lo..hi, else ModelInputError naming
-    ``name``, the range and the value (quoted at most ~60 characters)."""
-    ok = not isinstance(value, (bool, np.bool_)) and (
-        isinstance(value, (int, float, np.integer, np.floating)) or
-        (isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf"))
-    if ok:
-        try:
-            v = float(value)
-        except (OverflowError, ValueError):
-            ok = False
-        else:
-            ok = np.isfinite(v) and lo <= v <= hi
-    if not ok:
-        shown = repr(value)
-        shown = shown if len(shown) <= 60 else shown[:57] + "..."
-        raise ModelInputError(f"{name} must be a finite number in {lo:g}..{hi:g} {unit}, got "
-                              f"{shown}")
-    return v
 
 
 class TravellingWaveGait:
@@ -50,7 +30,7 @@ class TravellingWaveGait:
     Parameters
     ----------
     n_links : int
-        2..chain.MAX_LINKS (1000).
+        2..plant.MAX_LINKS (1000).
     frequency_hz : float
         Undulation frequency f (Omega_u = 2 pi f), Hz, 0..MAX_FREQUENCY_HZ (100).
     amplitude_rad : float
@@ -60,8 +40,6 @@ class TravellingWaveGait:
 
     def __init__(self, n_links, frequency_hz=1.6, amplitude_rad=np.pi / 2,
                  link1_in_wave=False):
-        from .chain import MAX_LINKS
-
         if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)) \
                 or n_links < 2:
             raise ModelInputError(f"n_links must be an integer >= 2, got {n_links!r}"[:160])

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from .blas import one_blas_thread
-from .errors import ModelInputError
-from .gait import check_number
+from .errors import ModelInputError, check_number
+from .fixed_point import dominant_pole, family_member, non_folding_patterns
 
 #: Bryson's rule: expected deviation of each reduced-state group (rad, m/s, rad/s).
 BRYSON_MAX_DEVIATION = {
@@ -283,3 +283,56 @@ def torque_undulation_controller(model, fixed_point=None, amplitude=0.5,
     fp, K, A, B, Q, R = _design(model, fixed_point, Q, R)
     return LQRController(model, fp, K, A, B, Q, R, amplitude=amplitude,
                          frequency_hz=frequency_hz, max_effort=max_effort)
+
+
+# ---------------------------------------------------------------- the paper's selection rule
+#: A closed loop whose dominant pole has a real part above this (1/s) is not counted as
+#: asymptotically stable (the family direction leaves a numerically zero pole when the LQR
+#: cannot move it, e.g. for a straight chain).
+NEUTRAL_POLE_TOL = 1e-3
+
+
+#: Default selection grid: the half of the family whose velocity has a backward component
+#: along link 1 (v_x < 0). On the other half (v_x > 0) the rule's pick for n = 3,
+#: (45 deg, 'Ba'), has an LQR basin that misses the paper's figure-3 start (it settles at
+#: phi = -27 deg); see README "Fixed point".
+SELECTION_SWEEPS_DEG = np.arange(-85.0, -4.0, 5.0)
+
+
+@one_blas_thread
+def select_fixed_point(model, sweeps_deg=SELECTION_SWEEPS_DEG, patterns=None,
+                       rule="closed_loop", Q=None, R=None):
+    """Apply the paper's rule over a grid of equal-angle family members.
+
+    Among the members whose LQR closed loop is asymptotically stable, pick the one whose
+    dominant pole is farthest from the origin (section 2.5). ``rule='closed_loop'`` (default)
+    uses the poles of A - B K, i.e. the member with the fastest slowest mode;
+    ``rule='open_loop'`` uses the unstable pole of A (the most unstable member).
+
+    Returns ``(best, table)``: the chosen FixedPoint (with poles filled in) and a list of
+    rows ``(sweep_deg, pattern, open-loop dominant pole, closed-loop dominant pole)``.
+    """
+    if rule not in ("closed_loop", "open_loop"):
+        raise ModelInputError(f"rule must be 'closed_loop' or 'open_loop', got {rule!r}")
+    patterns = non_folding_patterns(model.n) if patterns is None else patterns
+    best, best_score, table = None, -np.inf, []
+    for sweep in sweeps_deg:
+        for pattern in patterns:
+            fp = family_member(model, float(sweep), pattern)
+            try:
+                ctrl = lqr_controller(model, fp, Q=Q, R=R)
+            except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+                continue  # not stabilisable (e.g. a straight chain)
+            ol = np.linalg.eigvals(ctrl.A)
+            cl = ctrl.closed_loop_poles
+            d_ol, d_cl = dominant_pole(ol), dominant_pole(cl)
+            table.append((float(sweep), pattern, d_ol, d_cl))
+            if d_cl.real >= -NEUTRAL_POLE_TOL:
+                continue  # LQR leaves a neutral mode
+            score = abs(d_cl) if rule == "closed_loop" else abs(d_ol)
+            if score > best_score:
+                fp.open_loop_poles, fp.closed_loop_poles = ol, cl
+                best, best_score = fp, score
+    if best is None:
+        raise ModelInputError("no family member on the grid has a stabilisable fixed point")
+    return best, table

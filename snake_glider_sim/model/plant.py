@@ -35,6 +35,12 @@ Plant = namedtuple("Plant", [
 ])
 
 
+#: Largest chain ChainModel builds (links). Memory and time grow with n^2 (the (n, n-1) shape
+#: Jacobian; one right-hand side call at n = 1000 takes about a second); the ROS nodes accept
+#: 2..100 (nodes.common.MAX_LINKS), bag files up to 1000.
+MAX_LINKS = 1000
+
+
 def check_links(n_links):
     """n_links as an int, or ModelInputError (a chain needs at least one joint)."""
     if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)):
