@@ -22,6 +22,9 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>snake_glider_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <!-- (the recorder reads message layouts from the rosidl definitions: nodes/common.py) -->
+  <exec_depend>rosidl_parser</exec_depend>
   <!-- the model library -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -35,7 +35,9 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
-    install_requires=["numpy", "scipy", "control", "pyyaml", "threadpoolctl"],
+    # (what the code imports, checked by test/test_packaging.py; requirements.txt pins them)
+    install_requires=["numpy", "scipy", "control", "pyyaml", "threadpoolctl", "numba", "mcap",
+                      "mcap-ros2-support", "rerun-sdk", "matplotlib", "tqdm", "distributed"],
     zip_safe=True,
     maintainer="snake_glider developers",
     maintainer_email="snake-glider@example.org",

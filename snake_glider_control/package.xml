@@ -11,6 +11,9 @@
   <exec_depend>snake_glider_msgs</exec_depend>
   <!-- the heading controller's goal topic: std_msgs/Float64 -->
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <!-- the model library (controller design) and the nodes' common helpers -->
   <exec_depend>snake_glider_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

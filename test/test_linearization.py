@@ -76,3 +76,36 @@ def test_lqr_gain_is_python_controls(n):
     poles = np.linalg.eigvals(c.A - c.B @ c.K)
     np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(E), rtol=1e-7)
     assert np.all(E.real < 0)
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_state_space_is_the_linearisation_as_python_controls_system(n):
+    """model.state_space: python-control's StateSpace of the same A and B (the same bits:
+    one function computes both), the reduced state's names; its control.lqr gain is the
+    LQR's (bound as in test_lqr_gain_is_python_controls)."""
+    import control
+
+    from snake_glider_sim.model import state_space
+    from snake_glider_sim.model.lqr import reduced_state_names
+
+    model = ChainModel(n)
+    c = lqr_controller(model)
+    sys_ = state_space(model)
+    assert isinstance(sys_, control.StateSpace)
+    np.testing.assert_array_equal(sys_.A, c.A)
+    np.testing.assert_array_equal(sys_.B, c.B)
+    assert sys_.state_labels == reduced_state_names(model)
+    assert sys_.input_labels == [f"tau_{j}" for j in range(2, n + 1)]
+    K, _, _ = control.lqr(sys_, c.Q, c.R)
+    np.testing.assert_allclose(c.K, K, rtol=1e-8, atol=1e-8 * np.abs(K).max())
+    # The open loop's unstable pole, seen by python-control's own pole computation.
+    assert np.max(control.poles(sys_).real) > 0.1
+
+
+def test_state_space_refuses_what_is_not_a_model_or_its_fixed_point():
+    from snake_glider_sim.model import ModelInputError, state_space
+
+    with pytest.raises(ModelInputError, match="must be a ChainModel"):
+        state_space("ChainModel(3)")
+    with pytest.raises(ModelInputError, match="not a fixed point of this model"):
+        state_space(ChainModel(3), ChainModel(4).fixed_point())

@@ -29,7 +29,8 @@ from .fixed_point import (DEFAULT_FAMILY_MEMBER, FixedPoint, family_member, find
                           glide_angle_of_attack)
 from .gait import TravellingWaveGait
 from .lqr import (LQRController, control_effort, default_weights, linearize, lqr_controller,
-                  select_fixed_point, torque_undulation_controller, undulation_alpha)
+                  select_fixed_point, state_space, torque_undulation_controller,
+                  undulation_alpha)
 from .parameters import Parameters
 from .simulate import (DIVERGENCE_ANGLE_DEG, BatchResult, Trajectory, initial_state, simulate,
                        simulate_batch)
@@ -41,6 +42,7 @@ __all__ = [
     "StateFields", "Telemetry", "Trajectory", "TravellingWaveGait", "control_effort",
     "default_weights", "family_member", "find_fixed_points", "glide_angle_of_attack",
     "initial_state", "linearize", "lqr_controller", "select_fixed_point", "simulate",
+    "state_space",
     "simulate_batch", "torque_undulation_controller", "undulation_alpha",
     "velocity_aligned_angles", "Wind",
 ]

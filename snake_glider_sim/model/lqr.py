@@ -105,6 +105,42 @@ def linearize(model, fixed_point, rel_step=1e-6):
     return jac(rhs_x, idx.size, xscale), jac(rhs_u, model.n_joints, uscale)
 
 
+def state_space(model, fixed_point=None):
+    """The linearisation as a python-control system, for analysis with the field's tools
+    (``control.lqr``, ``control.step_response``, ``control.poles``, ...).
+
+    Parameters
+    ----------
+    model : ChainModel
+    fixed_point : FixedPoint, optional
+        The equilibrium linearised about (default ``model.fixed_point()``).
+
+    Returns
+    -------
+    control.StateSpace
+        ``dx_r/dt = A x_r + B u`` with A, B of :func:`linearize` (reduced state x_r, in the
+        units of :func:`reduced_state_names`: rad, m/s, rad/s; inputs the joint torque
+        deviations tau_2..tau_n from the fixed point's, N m), the whole reduced state as
+        output (C = I, D = 0); states, inputs and outputs named.
+
+    Raises
+    ------
+    ModelInputError
+        ``model`` is not a ChainModel or ``fixed_point`` not one of its fixed points.
+    """
+    import control  # (here, not at the top: the nodes and the studies never need it)
+
+    _check_model(model)
+    if fixed_point is None:
+        fixed_point = model.fixed_point()
+    _check_fixed_point(model, fixed_point)
+    A, B = linearize(model, fixed_point)
+    names = reduced_state_names(model)
+    return control.ss(A, B, np.eye(A.shape[0]), np.zeros(B.shape), states=names,
+                      inputs=[f"tau_{j}" for j in range(2, model.n + 1)], outputs=names,
+                      name=f"n_chain_{model.n}_linearised")
+
+
 class LQRController:
     """tau = tau_e - K (x_r - x_r,e) [+ alpha_u h sin(2 pi f t)]: equations (5) and (6).
 
@@ -211,7 +247,8 @@ def _matrix(value, name):
 @one_blas_thread
 def _design(model, fixed_point, Q, R):
     # (scipy's CARE directly: what python-control's lqr does here, bit for bit, without its
-    # 0.7 s import of matplotlib at a controller node's start-up)
+    # 0.7 s import of matplotlib at a controller node's start-up; state_space gives users
+    # the linearisation as python-control's system)
     from scipy.linalg import solve_continuous_are
 
     _check_model(model)
