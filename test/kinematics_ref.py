@@ -1,6 +1,6 @@
 """Independent forward kinematics for the physics tests.
 
-Written from the definitions in the README (frames, link layout), not from the model's own
+Written from the definitions in docs/model.md (frames, link layout), not from the model's own
 formulas: orientation from scipy's Rotation, link geometry by hand, velocities by finite
 differences in time. The tests compare the model's dynamics against invariants computed here.
 """

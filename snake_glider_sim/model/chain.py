@@ -1,6 +1,6 @@
 """Equations of motion of the n-chain glider (Jafari et al. 2017, sections 2.1 and 2.2).
 
-Frames and sign conventions (the one source of truth; the README repeats it)
+Frames and sign conventions (the one source of truth; docs/model.md repeats it)
 ---------------------------------------------------------------------------
 * Inertial frame X-Y-Z: right-handed, **Z up** (gravity is ``-g Z``), as in ROS (REP 103) and
   Rerun, so positions are published and drawn without conversion.

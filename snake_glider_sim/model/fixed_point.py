@@ -25,7 +25,7 @@ family is parametrised here by
 finds members of this family and whatever else exists); :func:`~.lqr.select_fixed_point` applies
 the paper's rule ("the one having the farthest dominant pole from the origin") over a grid of
 family members. The member used by default for each n is stored in
-``DEFAULT_FAMILY_MEMBER`` (see REPRODUCTION/README for how it was chosen) and is a parameter
+``DEFAULT_FAMILY_MEMBER`` (see docs/model.md, "Fixed point", for how it was chosen) and is a parameter
 of :meth:`ChainModel.fixed_point`.
 """
 from __future__ import annotations

@@ -332,7 +332,7 @@ NEUTRAL_POLE_TOL = 1e-3
 #: Default selection grid: the half of the family whose velocity has a backward component
 #: along link 1 (v_x < 0). On the other half (v_x > 0) the rule's pick for n = 3,
 #: (45 deg, 'Ba'), has an LQR basin that misses the paper's figure-3 start (it settles at
-#: phi = -27 deg); see README "Fixed point".
+#: phi = -27 deg); see docs/model.md, "Fixed point".
 SELECTION_SWEEPS_DEG = np.arange(-85.0, -4.0, 5.0)
 
 

@@ -13,7 +13,7 @@ Topics (relative names): publishes ``state`` (snake_glider_msgs/ChainState),
 ``joint_states`` (sensor_msgs/JointState), ``/clock`` (rosgraph_msgs/Clock); subscribes
 ``joint_command`` (snake_glider_msgs/JointCommand). Services: ``reset``
 (snake_glider_msgs/Reset), ``pause`` and ``resume`` (std_srvs/Trigger), ``step``
-(snake_glider_msgs/Step), ``start_gust`` (snake_glider_msgs/StartGust). Parameters: see README.
+(snake_glider_msgs/Step), ``start_gust`` (snake_glider_msgs/StartGust). Parameters: docs/ros_interface.md.
 
 Wind (snake_glider_sim.model.wind): the steady wind of the parameters ``wind_x_m_s``,
 ``wind_y_m_s``, ``wind_z_m_s`` (inertial, m/s; a change applies at once) plus 1-cosine gusts:
@@ -1078,7 +1078,7 @@ class SimNode(Node):
         values = self._outputs(self.x)
         status = self._status_now()
         if values is None:
-            # The README promises that no non-finite number is ever published: freeze at the
+            # docs/failure_behaviour.md promises that no non-finite number is ever published: freeze at the
             # last state that gave a finite message and report FAILED.
             self.status = ChainState.STATUS_FAILED
             if not self._failure_logged:

@@ -4,7 +4,7 @@ No ROS and no Rerun here: ``replay`` / ``rerun_view`` (Rerun) and ``markers``
 (visualization_msgs) turn these arrays into their own primitives, and the tests check them
 against an independent computation.
 
-Geometry (README "Frames and signs"): ``link_points`` are the n + 1 joint positions, head
+Geometry (docs/model.md, "Frames and signs"): ``link_points`` are the n + 1 joint positions, head
 first, inertial frame (Z up), m. All links lie in the chain plane, whose normal is the body
 z axis (dorsal side), the third column of the rotation of ``orientation`` (link-1 frame,
 inertial from body). Link k (0-based) runs from ``points[k]`` (head end) to ``points[k + 1]``;
