@@ -23,12 +23,12 @@ MSG_FILES := $(wildcard msg_defs/msg/*.msg msg_defs/srv/*.srv msg_defs/tf2_msgs/
   msg_defs/tf2_msgs/CMakeLists.txt msg_defs/tf2_msgs/package.xml
 MSG_STAMP := $(VENV)/.msgs-stamp
 
-$(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP) snake_glider_sim/model/fast.py snake_glider_sim/model/plant.py
+$(STAMP): requirements.txt setup.py setup.cfg package.xml snake_glider_control/package.xml snake_glider_sim/ament_layout.py $(MSG_STAMP) $(wildcard snake_glider_sim/model/kernels/*.py) snake_glider_sim/model/plant.py
 	$(PY) -m pip install -q --no-deps -e .
 	$(PY) -m snake_glider_sim.ament_layout $(CURDIR)/$(VENV)
 	# Compile the model's kernels once into Numba's on-disk cache, so that nodes and test
 	# processes started together do not each compile them.
-	$(PY) -m snake_glider_sim.model.fast
+	$(PY) -m snake_glider_sim.model.kernels
 	touch $(STAMP)
 
 $(VENV)/.reqs-stamp: requirements.txt

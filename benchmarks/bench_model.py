@@ -29,7 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from snake_glider_sim.analysis.cells import grid_cells, torque_undulation_outcomes  # noqa: E402
 from snake_glider_sim.model import (ChainModel, initial_state, lqr_controller,  # noqa: E402
                                     simulate, torque_undulation_controller)
-from snake_glider_sim.model.fast import rhs_torque_batch  # noqa: E402
+from snake_glider_sim.model.kernels import rhs_torque_batch  # noqa: E402
 from snake_glider_sim.model.simulate import simulate_batch  # noqa: E402
 
 CORES = os.cpu_count()

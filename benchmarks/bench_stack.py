@@ -272,11 +272,13 @@ def realtime_case(quick, domain=173):
 
 
 def library_case(name):
-    """The same trajectory in the library: compiled Dormand-Prince, and rk4_period from a
-    Python loop at the node's 100 Hz / 1 ms (ms of wall time per sim second)."""
+    """The same trajectory in the library: compiled Dormand-Prince, and the sim node's core
+    (ChainSimulator.advance, one rk4_period call) from a Python loop at the node's 100 Hz /
+    1 ms (ms of wall time per sim second)."""
     from snake_glider_sim.model import (ChainModel, TravellingWaveGait, initial_state,
                                         lqr_controller, simulate)
-    from snake_glider_sim.model.simulate import passive_initial_state, rk4_period
+    from snake_glider_sim.model.simulate import passive_initial_state
+    from snake_glider_sim.model.stepper import ChainSimulator
 
     controller, n, duration, _ = CASES[name]
     model = ChainModel(n)
@@ -292,20 +294,18 @@ def library_case(name):
     t0 = time.perf_counter()
     tr = simulate(model, x0, duration, output_dt=0.01, **kw)
     t_dopri = (time.perf_counter() - t0) / max(tr.t[-1], 1e-9)
-    x = x0.copy()
-    tau = np.zeros(n - 1)
-    s = model.slices
-    rk4_period(model, x, 1e-3, 10, tau=tau)
+    # The simulator node's own core (model/stepper.py) from a Python loop: what a period costs
+    # without ROS.
+    core = ChainSimulator(model, x0)
+    core.load_kernels()
     t0 = time.perf_counter()
     periods = int(duration * 100)
     for k in range(periods):
         if controller == "lqr":
-            tau = law(k * 0.01, x)
-            x, _ = rk4_period(model, x, 1e-3, 10, tau=tau)
+            outcome = core.advance(0.01, 1e-3, 80.0, tau=law(core.t, core.x))
         else:
-            th, thd, thdd = gait(k * 0.01)
-            x, _ = rk4_period(model, x, 1e-3, 10, shape=(th, thd, thdd))
-        if max(abs(x[3]), abs(x[4])) > 1.4:
+            outcome = core.advance(0.01, 1e-3, 80.0, shape=gait(core.t))
+        if outcome != "stepped":
             break
     t_rk4 = (time.perf_counter() - t0) / ((k + 1) * 0.01)
     return dict(dopri_rtf=1.0 / t_dopri, rk4_rtf=1.0 / t_rk4, rk4_period_us=t_rk4 * 0.01 * 1e6)
@@ -397,7 +397,6 @@ def round_trip_case(quick, domain=174):
 
     from snake_glider_msgs.msg import ChainState
     from snake_glider_sim.model import ChainModel
-    from snake_glider_sim.model import fast
     from snake_glider_sim.nodes import common
 
     rclpy.init()
@@ -464,7 +463,7 @@ def main():
 
     print()
     print("Lockstep, as fast as possible (100 Hz publish, 1 ms RK4 steps), RTF = sim s / wall s")
-    print("| case | glide, recorder on | recorder off | library: rk4_period loop | "
+    print("| case | glide, recorder on | recorder off | library: sim core loop | "
           "library: compiled Dormand-Prince | glide wall time |")
     print("| --- | --- | --- | --- | --- | --- |")
     for k in CASES:

@@ -123,3 +123,18 @@ def pytest_sessionfinish(session, exitstatus):
     else:
         print(text, file=sys.stderr)
     session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+@pytest.fixture(scope="session")
+def package_import_graph():
+    """grimp's import graph of snake_glider_sim and snake_glider_control, external packages
+    included (every import statement, in functions too): for test_import_graph and
+    test_packaging."""
+    grimp = pytest.importorskip("grimp")
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sys.path.insert(0, repo)
+    try:
+        return grimp.build_graph("snake_glider_sim", "snake_glider_control",
+                                 include_external_packages=True, cache_dir=None)
+    finally:
+        sys.path.remove(repo)

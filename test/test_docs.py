@@ -97,7 +97,8 @@ def test_the_link_check_can_fail(tmp_path):
     (repo / "a.md").write_text("# Frames and signs (the one convention)\n")
     doc = repo / "x.md"
     doc.write_text("[a](../shared/MODEL_NOTES.md) [b](a.md#nowhere) [c](missing.md) "
-                   "[d](a.md#frames-and-signs-the-one-convention) ![e](https://example.org/e.png)\n")
+                   "[d](a.md#frames-and-signs-the-one-convention) "
+                   "![e](https://example.org/e.png)\n")
     assert broken_links(str(doc), repo) == [
         "../shared/MODEL_NOTES.md: no such file in the repository",
         "a.md#nowhere: no heading #nowhere in a.md",

@@ -1,4 +1,4 @@
-"""The compiled fast path (snake_glider_sim.model.fast) against the NumPy reference and scipy.
+"""The compiled fast path (snake_glider_sim.model.kernels) against the NumPy reference and scipy.
 
 * the right-hand side equals the reference implementation to round-off on random states;
 * the integrator is scipy's RK45 algorithm: same tableau, and on the same right-hand side the
@@ -17,7 +17,8 @@ from tolerances import divergence_time_bound
 from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveGait,
                                     initial_state, lqr_controller, simulate,
                                     torque_undulation_controller)
-from snake_glider_sim.model import fast
+from snake_glider_sim.model import kernels as fast
+from snake_glider_sim.model.kernels import dopri
 from snake_glider_sim.model.simulate import (passive_initial_state, rk4_period, rk4_step,
                                              simulate_batch)
 
@@ -134,11 +135,11 @@ def test_compiled_outputs_equal_reference_telemetry(n, aero):
 
 
 def test_tableau_is_scipys_rk45():
-    assert np.allclose(fast._C, RK45.C, rtol=0, atol=1e-16)
-    assert np.allclose(fast._A, RK45.A[:, :5], rtol=0, atol=1e-15)
-    assert np.allclose(fast._B, RK45.B, rtol=0, atol=1e-16)
-    assert np.allclose(fast._E, RK45.E, rtol=0, atol=1e-16)
-    assert np.allclose(fast._P, RK45.P, rtol=0, atol=1e-15)
+    assert np.allclose(dopri._C, RK45.C, rtol=0, atol=1e-16)
+    assert np.allclose(dopri._A, RK45.A[:, :5], rtol=0, atol=1e-15)
+    assert np.allclose(dopri._B, RK45.B, rtol=0, atol=1e-16)
+    assert np.allclose(dopri._E, RK45.E, rtol=0, atol=1e-16)
+    assert np.allclose(dopri._P, RK45.P, rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("n", [3, 5])

@@ -480,7 +480,7 @@ def test_controller_nodes_feed_back_the_velocity_relative_to_the_air(tmp_path):
     from snake_glider_msgs.msg import ChainState, JointCommand
 
     from snake_glider_sim.model import ChainModel, Wind, lqr_controller
-    from snake_glider_sim.model import fast
+    from snake_glider_sim.model import kernels as fast
     from snake_glider_sim.nodes import common
 
     still = ChainModel(3)

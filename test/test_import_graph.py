@@ -24,12 +24,8 @@ ROS = ("rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "std_srvs", "diagnos
 
 
 @pytest.fixture(scope="module")
-def graph():
-    sys.path.insert(0, REPO)
-    try:
-        return grimp.build_graph(*PACKAGES, include_external_packages=True, cache_dir=None)
-    finally:
-        sys.path.remove(REPO)
+def graph(package_import_graph):
+    return package_import_graph
 
 
 def _internal(graph, packages=PACKAGES):
@@ -52,7 +48,7 @@ def circles(graph, packages=PACKAGES):
     found = []
     for lab in np.unique(label):
         members = [mods[i] for i in np.flatnonzero(label == lab)]
-        if len(members) > 1:  # (a module importing itself, fast.py's __main__, is no circle)
+        if len(members) > 1:  # (a module importing itself is no circle)
             found.append(members)
     return found
 

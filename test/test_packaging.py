@@ -20,7 +20,6 @@ import pytest
 
 from ros_helpers import REPO
 
-grimp = pytest.importorskip("grimp")
 
 #: package -> the folder of its setup.py and package.xml
 PACKAGES = {"snake_glider_sim": REPO,
@@ -51,12 +50,8 @@ def exec_depends(folder):
 
 
 @pytest.fixture(scope="module")
-def graph():
-    sys.path.insert(0, REPO)
-    try:
-        return grimp.build_graph(*PACKAGES, include_external_packages=True, cache_dir=None)
-    finally:
-        sys.path.remove(REPO)
+def graph(package_import_graph):
+    return package_import_graph
 
 
 def imports_of(graph, package):

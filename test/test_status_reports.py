@@ -133,3 +133,53 @@ def test_sim_diagnostics_say_diverged_and_the_watchdog_sleeps_while_paused(tmp_p
         codes = [stop(sim), stop(toppler)]
         stop(lqr)
     assert codes == [0, 0]
+
+
+def test_the_watchdog_sleeps_in_lockstep_where_nothing_moves_without_a_command(tmp_path):
+    """In lockstep the sim takes no step without the command of the current state: a
+    controller that stops answering leaves the chain where it is, so no watchdog trips (a
+    trip would only change the repeats of the waiting state, and with them a lockstep bag on
+    a loaded machine). Switched to free running, the watchdog does its job again."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    domain = new_domain()
+    mon = Monitor(domain)
+    diags = []
+    mon.node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+    sim_log = tmp_path / "sim.log"
+    sim = start("snake_glider_sim", "sim", {"lockstep": "true", "real_time_factor": 1.0,
+                                            "command_timeout_s": 0.1,
+                                            "initial_condition": "fixed_point"},
+                domain, sim_log, ("-r", "__ns:=/locked"))
+    lqr = start("snake_glider_control", "lqr", {}, domain, tmp_path / "lqr.log",
+                ("-r", "__ns:=/locked"))
+    try:
+        def status():
+            mine = _ours(diags, "/locked/sim: commands")
+            return mine[-1] if mine else None
+
+        def value(st, key):
+            return next(v.value for v in st.values if v.key == key)
+
+        assert _spin_until(mon, lambda: status() is not None
+                           and int(value(status(), "accepted")) > 20, 120)
+        assert stop(lqr) == 0
+        diags.clear()
+        spin_for(mon, 2.0)  # 20 command timeouts
+        st = status()
+        assert st is not None and value(st, "watchdog_trips") == "0", st
+        assert not st.message.startswith("watchdog"), st.message
+        assert "no command for" not in sim_log.read_text()
+        r = call_service(mon, SetParameters, "/locked/sim/set_parameters",
+                         SetParameters.Request(parameters=[Parameter(
+                             "lockstep", value=False).to_parameter_msg()]))
+        assert r.results[0].successful, r.results[0].reason
+        assert _spin_until(mon, lambda: "no command for 0.1 s" in sim_log.read_text(), 30), \
+            sim_log.read_text()[-2000:]
+    finally:
+        mon.close()
+        codes = [stop(sim)]
+        stop(lqr)
+    assert codes == [0]

@@ -14,7 +14,7 @@ from scipy.integrate import quad
 
 from snake_glider_sim.model import (ChainModel, Gust, ModelInputError, TravellingWaveGait, Wind,
                                     initial_state, lqr_controller, simulate, simulate_batch)
-from snake_glider_sim.model import fast
+from snake_glider_sim.model import kernels as fast
 from snake_glider_sim.model.batch import batch_derivatives
 from snake_glider_sim.model.simulate import passive_initial_state, rk4_period, rk4_step
 

@@ -47,10 +47,12 @@ def model_fingerprint():
     h = hashlib.sha256()
     data = os.path.join(os.path.dirname(_MODEL_DIR), "data")
     for folder, ext in ((_MODEL_DIR, ".py"), (data, ".csv")):
-        for name in sorted(os.listdir(folder)):
-            if name.endswith(ext):
-                with open(os.path.join(folder, name), "rb") as fh:
-                    h.update(name.encode() + fh.read())
+        files = sorted(os.path.relpath(os.path.join(d, f), folder)
+                       for d, _, names in os.walk(folder) if "__pycache__" not in d
+                       for f in names if f.endswith(ext))  # (model/kernels/ too)
+        for name in files:
+            with open(os.path.join(folder, name), "rb") as fh:
+                h.update(name.encode() + fh.read())
     return h.hexdigest()[:16]
 
 

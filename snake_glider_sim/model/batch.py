@@ -3,7 +3,7 @@
 :func:`batch_derivatives` validates once at the boundary and evaluates with the model's
 backend: the compiled kernel (:mod:`.fast`, one call for the whole batch) or, for
 ``backend="reference"``, the NumPy reference of :mod:`.chain` row by row. No equation is
-written here: the two statements of the physics are chain.py (reference) and fast.py
+written here: the two statements of the physics are chain.py (reference) and kernels/
 (compiled).
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ def batch_derivatives(model, X, T=None, t=0.0):
         raise ModelInputError("batch of torques contains NaN or infinite values")
     wind = None if model.wind.is_still else model.wind
     if model.backend == "fast":
-        from .fast import rhs_torque_batch, rhs_torque_batch_wind
+        from .kernels import rhs_torque_batch, rhs_torque_batch_wind
 
         if wind is None:
             return rhs_torque_batch(model._plant, np.ascontiguousarray(X),

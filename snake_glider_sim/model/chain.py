@@ -220,7 +220,7 @@ class ChainModel:
         False gives the vacuum case (gravity only).
     backend : {"fast", "reference"}
         Which implementation of the right-hand side ``derivatives`` uses: the compiled one
-        (:mod:`snake_glider_sim.model.fast`, default) or the NumPy reference in this module.
+        (:mod:`snake_glider_sim.model.kernels`, default) or the NumPy reference in this module.
         They agree to round-off (tested).
     wind : Wind, optional
         The air the chain flies in (:class:`~snake_glider_sim.model.wind.Wind`; None: still
@@ -513,7 +513,7 @@ class ChainModel:
         """dx/dt (no checks) at time t in ``wind`` (a Wind; None: still air, as the fixed
         point and the linearisation use it)."""
         if self.backend == "fast":
-            from .fast import rhs_torque
+            from .kernels import rhs_torque
 
             # Fresh C-contiguous writable float64 copies: the type the kernels were compiled
             # (and cached) for, whatever views or read-only arrays the caller hands in.
@@ -552,7 +552,7 @@ class ChainModel:
 
     def _derivatives_prescribed(self, x, theta_ddot, t=0.0, wind=None):
         if self.backend == "fast":
-            from .fast import rhs_prescribed
+            from .kernels import rhs_prescribed
 
             return rhs_prescribed(self._plant, np.array(x, dtype=np.float64),
                                   np.array(theta_ddot, dtype=np.float64), float(t),

@@ -50,7 +50,8 @@ from .blas import one_blas_thread
 from .errors import ModelInputError
 from .lqr import (BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT, LQRController,
                   default_weights, torque_undulation_controller, undulation_alpha)
-from .simulate import DIVERGENCE_ANGLE_DEG, initial_state, rk4_period, simulate_batch
+from .simulate import DIVERGENCE_ANGLE_DEG, initial_state, simulate_batch
+from .stepper import ChainSimulator
 
 #: Laws of :class:`HeadingController`.
 LAWS = ("undulation", "yaw_feedback")
@@ -761,8 +762,9 @@ class HeadingRun:
 def simulate_zoh(model, x0, t_final, controller, control_dt=0.01, n_sub=10,
                  divergence_deg=DIVERGENCE_ANGLE_DEG, feedback="air"):
     """Fly ``controller`` the way the sim node does: its torque held over each control period
-    of ``control_dt`` s (zero-order hold), integrated by ``rk4_period`` (``n_sub`` classical
-    RK4 steps of ``control_dt / n_sub``, one compiled call per period, the wind of
+    of ``control_dt`` s (zero-order hold), integrated by the sim node's own core
+    (:class:`~.stepper.ChainSimulator`: ``n_sub`` classical RK4 steps of
+    ``control_dt / n_sub``, one compiled call per period, the wind of
     ``model.wind`` at the period's time). Stops when |phi| or |psi| reaches ``divergence_deg``
     (checked at the control rate) or the state stops being finite. ``feedback``: "air" (the
     controller is given the state relative to the air, as simulate does by default) or
@@ -785,7 +787,8 @@ def simulate_zoh(model, x0, t_final, controller, control_dt=0.01, n_sub=10,
                                        1 <= n_sub <= 100000):
         raise ModelInputError(f"n_sub must be an integer in 1..100000, got {n_sub!r}"[:160])
     x = model.check_state(x0, "x0").copy()
-    limit = math.radians(_check_positive(divergence_deg, "divergence_deg", "deg"))
+    divergence_deg = _check_positive(divergence_deg, "divergence_deg", "deg")
+    limit = math.radians(divergence_deg)
     steps = int(round(t_final / control_dt))
     S = model.state_size
     xs = np.empty((steps + 1, S))
@@ -795,18 +798,20 @@ def simulate_zoh(model, x0, t_final, controller, control_dt=0.01, n_sub=10,
     diverged, t_div, k = False, None, 0
     if max(abs(x[3]), abs(x[4])) >= limit:
         diverged, t_div = True, 0.0
+    # The sim node's core flies it: the same periods, time grid and divergence rule.
+    core = ChainSimulator(model, x)
     dt = control_dt / n_sub
     while not diverged and k < steps:
-        t = k * control_dt
+        t, x = core.t, core.x  # (t = k control_dt)
         tau = np.asarray(controller(t, model.air_relative_state(t, x) if air else x),
                          dtype=float)
         taus[k] = tau
         st = getattr(controller, "status", None)
         turning[k] = bool(st().turning) if callable(st) else False
-        x, done = rk4_period(model, x, dt, n_sub, tau=tau, t0=t)
+        outcome = core.advance(control_dt, dt, divergence_deg, tau=tau)
         k += 1
-        xs[k] = x
-        if done < n_sub or max(abs(x[3]), abs(x[4])) >= limit:
+        xs[k] = core.failed_state if outcome == "failed" else core.x
+        if outcome != "stepped":
             diverged, t_div = True, k * control_dt
     xs, taus, turning = xs[:k + 1], taus[:k + 1], turning[:k + 1]
     if k:

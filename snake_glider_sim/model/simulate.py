@@ -152,7 +152,7 @@ def _check_law(model, controller, gait, caller):
 
 def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=None,
                      frequency_hz=None, winds=None, feedback="air"):
-    """The :class:`~snake_glider_sim.model.fast.Control` that runs ``controller`` or ``gait``
+    """The :class:`~snake_glider_sim.model.kernels.Control` that runs ``controller`` or ``gait``
     inside the compiled integrator, or None if it cannot (any other callable).
 
     ``amplitude`` (normalised, eq. 6 and appendix) and ``frequency_hz`` may be given per
@@ -160,7 +160,7 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
     ``frequency_hz`` also overrides a gait's frequency. ``winds``: one Wind per trajectory
     (None: ``model.wind`` for all). ``feedback``: "air" or "inertial" (module docstring).
     """
-    from .fast import passive_control
+    from .kernels import passive_control
     from .gait import TravellingWaveGait
     from .gait import MAX_FREQUENCY_HZ
     from .lqr import (MAX_UNDULATION_AMPLITUDE, MAX_UNDULATION_FREQUENCY_HZ, LQRController,
@@ -272,7 +272,7 @@ def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=N
         The body velocity the controller's law is given: relative to the air (default) or
         to the ground. Identical in still air.
     """
-    from .fast import run_batch
+    from .kernels import run_batch
 
     if controller is not None and gait is not None:
         raise ModelInputError("simulate_batch: give either a controller or a gait, not both")
@@ -580,7 +580,7 @@ def rk4_period(model, x, dt, n_sub, tau=None, shape=None, t0=0.0):
                 s = model.slices
                 shape = (x[s["theta"]], x[s["theta_dot"]], shape[2])
         return x, n_sub
-    from .fast import rk4_period_prescribed, rk4_period_torque
+    from .kernels import rk4_period_prescribed, rk4_period_torque
 
     f64 = np.ascontiguousarray
     wind = model._wind_array(model.wind)

@@ -13,7 +13,8 @@ Topics (relative names): publishes ``state`` (snake_glider_msgs/ChainState),
 ``joint_states`` (sensor_msgs/JointState), ``/clock`` (rosgraph_msgs/Clock); subscribes
 ``joint_command`` (snake_glider_msgs/JointCommand). Services: ``reset``
 (snake_glider_msgs/Reset), ``pause`` and ``resume`` (std_srvs/Trigger), ``step``
-(snake_glider_msgs/Step), ``start_gust`` (snake_glider_msgs/StartGust). Parameters: docs/ros_interface.md.
+(snake_glider_msgs/Step), ``start_gust`` (snake_glider_msgs/StartGust).
+Parameters: docs/ros_interface.md.
 
 Wind (snake_glider_sim.model.wind): the steady wind of the parameters ``wind_x_m_s``,
 ``wind_y_m_s``, ``wind_z_m_s`` (inertial, m/s; a change applies at once) plus 1-cosine gusts:
@@ -45,13 +46,13 @@ from snake_glider_msgs.srv import Reset, StartGust, Step  # noqa: E402
 
 from snake_glider_sim.model import (ChainModel, ModelInputError, Parameters,  # noqa: E402
                                     TravellingWaveGait, initial_state)
-from snake_glider_sim.model import fast  # noqa: E402
+from snake_glider_sim.model import stepper  # noqa: E402
 from snake_glider_sim.model import joint_trajectory  # noqa: E402
 from snake_glider_sim.model import robot_description as rd  # noqa: E402
 from snake_glider_sim.model.heading import heading as chain_heading  # noqa: E402
 from snake_glider_sim.model.wind import MAX_SPEED_M_S, Gust, Wind  # noqa: E402
 from snake_glider_sim.model.simulate import (DIVERGENCE_ANGLE_DEG,  # noqa: E402
-                                             passive_initial_state, rk4_period)
+                                             passive_initial_state)
 
 @dataclass(frozen=True)
 class Spec:
@@ -113,7 +114,6 @@ MAX_STEP_PERIODS = 1000
 #: node anyway; ~1 ms is what a step cost before the compiled period and byte messages).
 STEP_SPACING_S = 1e-3
 _RESTART = "cannot change at run time; restart the simulator with the new value"
-_STILL = np.zeros(3)  # (the flat wind encoding of still air)
 
 PARAMETERS = {
     "n_links": Spec(3, "number of links", 2, common.MAX_LINKS,
@@ -143,7 +143,8 @@ PARAMETERS = {
                          runtime="command_mode " + _RESTART + " (the held command is for the "
                                  "other mode)"),
     "command_timeout_s": Spec(0.5, "watchdog: wall seconds without a command before the safe "
-                                   "state", 1e-3, 3600.0),
+                                   "state (not in lockstep: no step without a command)",
+                              1e-3, 3600.0),
     "max_effort": Spec(0.05, "|joint torque| limit, N m; larger commands are clamped",
                        1e-9, 100.0),
     "initial_condition": Spec("perturbed", "'perturbed', 'fixed_point' or 'passive' (fig. 8D); "
@@ -351,7 +352,7 @@ class SimNode(Node):
         self.lag = {"count": 0, "sum_s": 0.0, "max_s": 0.0, "over_100ms": 0}
         self.finished = False
         self._named_ready = False
-        cached = fast.kernels_cached()
+        cached = stepper.kernels_cached()
         if cached is False:
             self.get_logger().info(
                 "compiling the model's kernels (the first start of this installation: about "
@@ -372,20 +373,14 @@ class SimNode(Node):
     def _load_kernels(self):
         """Load the compiled kernels of a period (integration, message numbers) now, from
         Numba's disk cache (~0.1 s each on first call), not in the first periods."""
-        m = self.model
-        zero = np.zeros(m.n_joints)
-        rk4_period(m, self.x, 1e-4, 1, tau=zero, t0=self.t)
-        s = m.slices
-        rk4_period(m, self.x, 1e-4, 1, shape=(self.x[s["theta"]], self.x[s["theta_dot"]], zero),
-                   t0=self.t)
-        fast.prescribed_torque_wind(m._plant, self.x, zero, self.t, self._wind_array)
-        self._outputs(self.x)
-        if self._wind_array is None:  # (both specialisations: a gust may start later)
-            gusty = Wind((0.0, 0.0, 0.0), (Gust(0.0, 1.0, 1.0),)).to_array()
-            fast.rk4_period_torque(m._plant, self.x, zero, 1e-4, 1, 0.0, gusty)
-            fast.rk4_period_prescribed(m._plant, self.x, self.x[s["theta"]],
-                                       self.x[s["theta_dot"]], zero, 1e-4, 1, 0.0, gusty)
-            fast.prescribed_torque_wind(m._plant, self.x, zero, 0.0, gusty)
+        self.core.load_kernels()
+
+    # The chain's state, time, period count and status: the core's (a reset makes a new one).
+    x = property(lambda self: self.core.x, lambda self, v: setattr(self.core, "x", v))
+    t = property(lambda self: self.core.t)
+    steps = property(lambda self: self.core.steps)
+    status = property(lambda self: self.core.status,
+                      lambda self, v: setattr(self.core, "status", v))
 
     # ------------------------------------------------------------------ the robot (TF, URDF)
     def _robot_publishers(self, depth):
@@ -551,16 +546,15 @@ class SimNode(Node):
                     cfg["velocity_deviation"] if velocity_deviation is None
                     else velocity_deviation)
         self.model = model
-        self.x = x
-        self.t = 0.0
+        # The chain's state, time and status live in the core (ROS-free, model/stepper.py);
+        # x, t, steps and status below are its.
+        self.core = stepper.ChainSimulator(model, x)
         # Wind: the parameters' steady wind and gusts (a lateral gust relative to this initial
         # state's heading); the start_gust service's gusts are cleared.
         self._initial_heading = float(chain_heading(model, x))
         self._scheduled = self._parameter_gusts()
         self._started = []
         self._apply_wind()
-        self.steps = 0
-        self.status = ChainState.STATUS_RUNNING
         self.effort = np.zeros(model.n_joints)
         s = model.slices
         self.shape_cmd = (x[s["theta"]].copy(), x[s["theta_dot"]].copy(),
@@ -584,7 +578,6 @@ class SimNode(Node):
             joint_trajectory.MAX_POINTS * (4 * 16 + 3 * 8 * n_j + 16)
         self.encoder = common.StateEncoder(model.n, model.joint_names)
         self._out = np.empty(self.encoder.size)
-        self._wind_slot = self.encoder.layout["wind_velocity"]
         self._describe_robot(model)
 
     def _parameter_gusts(self):
@@ -595,11 +588,7 @@ class SimNode(Node):
     def _apply_wind(self):
         """model.wind from the parameters' steady wind and the gusts of both sources."""
         steady = [self.cfg[f"wind_{c}_m_s"] for c in "xyz"]
-        self.model.wind = Wind(steady, tuple(self._scheduled) + tuple(self._started))
-        # The kernels' wind argument: None in still air (their windless specialisation, as
-        # rk4_period passes it); the message numbers take the flat encoding (zeros: still).
-        self._wind_array = self.model._wind_array(self.model.wind)
-        self._wind_out = _STILL if self._wind_array is None else self._wind_array
+        self.core.set_wind(Wind(steady, tuple(self._scheduled) + tuple(self._started)))
 
     # ------------------------------------------------------------------ commands
     #: Kinds of refused (or clamped) commands, counted on the diagnostics topic.
@@ -887,8 +876,11 @@ class SimNode(Node):
     def _watchdog(self):
         if self.last_command_wall is None:
             return
-        if self.paused or self.status != ChainState.STATUS_RUNNING:
-            # Nothing moves: no command is missing (resume restarts the watchdog's clock).
+        if self.paused or self.status != ChainState.STATUS_RUNNING or self.cfg["lockstep"]:
+            # Nothing moves: no command is missing (resume restarts the watchdog's clock). In
+            # lockstep no step is taken without the command of the current state, so a late
+            # one (a loaded machine) costs nothing, and a safe state would only change the
+            # repeats of the state it waits on: the same command, the same bag.
             self.last_command_wall = time.monotonic()
             return
         if self.trajectory is not None and self.t < self.trajectory.end_s:
@@ -925,7 +917,7 @@ class SimNode(Node):
         self._watchdog()
         if self.paused or self.status != ChainState.STATUS_RUNNING:
             if self.status != ChainState.STATUS_RUNNING:
-                self.t = self._next_time(1.0 / self.cfg["rate_hz"])  # clock on, state frozen
+                self.core.tick_frozen(1.0 / self.cfg["rate_hz"])  # clock on, state frozen
             self.publish()
             return
         if self._waiting():
@@ -991,71 +983,51 @@ class SimNode(Node):
             self.state_pub.wait_for_all_acked(Duration(nanoseconds=int(ACK_WAIT_S * 1e9)))
         self.timing.period(time.perf_counter())
 
-    def _next_time(self, period):
-        """t + period on the grid of periods (repeated addition would drift: 600000 additions
-        of 1 ms miss 600 s by ~1e-8 s)."""
-        return round(self.t / period + 1.0) * period
-
     def advance(self, periods):
         """Integrate ``periods`` publish periods; True if it stopped early (toppled, reset by
         on_divergence, or failed)."""
-        period = 1.0 / self.cfg["rate_hz"]
-        n_sub = max(1, int(round(period / self.cfg["step_dt"])))
-        dt = period / n_sub
-        m, s = self.model, self.model.slices
-        limit = math.radians(self.cfg["divergence_deg"])
+        cfg = self.cfg
+        s = self.model.slices
         for _ in range(periods):
-            # One compiled call per period: n_sub RK4 steps, the command held (zero-order).
-            if self.cfg["command_mode"] == "effort":
-                x, done = rk4_period(m, self.x, dt, n_sub, tau=self.effort, t0=self.t)
+            if cfg["command_mode"] == "effort":
+                outcome = self.core.advance(1.0 / cfg["rate_hz"], cfg["step_dt"],
+                                            cfg["divergence_deg"], tau=self.effort)
             else:
                 if self.trajectory is not None:
                     self._follow_trajectory()
-                x, done = rk4_period(m, self.x, dt, n_sub, shape=self.shape_cmd, t0=self.t)
-                if done == n_sub:
+                outcome = self.core.advance(1.0 / cfg["rate_hz"], cfg["step_dt"],
+                                            cfg["divergence_deg"], shape=self.shape_cmd)
+                if outcome != "failed":
+                    x = self.x
                     self.shape_cmd = (x[s["theta"]].copy(), x[s["theta_dot"]].copy(),
                                       self.shape_cmd[2])
-            if done < n_sub:
-                self.status = ChainState.STATUS_FAILED
+            if outcome == "failed":
                 self.get_logger().error(f"integration failed at t = {self.t:.3f} s "
                                         "(non-finite state); state frozen")
                 self._failure_logged = True
                 return True
-            self.x = x
-            self.t = self._next_time(period)
-            self.steps += 1
-            if abs(x[3]) >= limit or abs(x[4]) >= limit:
+            if outcome == "diverged":
                 self.get_logger().warning(
                     f"chain toppled at t = {self.t:.3f} s (|phi| or |psi| >= "
-                    f"{self.cfg['divergence_deg']:g} deg): "
+                    f"{cfg['divergence_deg']:g} deg): "
                     + ("reset to the initial condition (on_divergence reset)"
-                       if self.cfg["on_divergence"] == "reset" else
+                       if cfg["on_divergence"] == "reset" else
                        "state frozen until a reset (on_divergence freeze)"))
-                if self.cfg["on_divergence"] == "reset":
-                    self.reset_simulation(self.model.n, self.cfg["initial_condition"])
-                else:
-                    self.status = ChainState.STATUS_DIVERGED
+                if cfg["on_divergence"] == "reset":
+                    self.reset_simulation(self.model.n, cfg["initial_condition"])
                 return True
         return False
 
     def _outputs(self, x):
-        """The numbers of the state message for ``x`` (fast.outputs, one compiled call), or
-        None if any of them would be non-finite."""
-        m = self.model
-        t, wind = float(self.t), self._wind_array
+        """The numbers of the state message for ``x`` (the core's outputs, one compiled
+        call), or None if any of them would be non-finite."""
         try:
             effort = self.effort if self.cfg["command_mode"] == "effort" else \
-                fast.prescribed_torque_wind(
-                    m._plant, np.ascontiguousarray(x, dtype=np.float64),
-                    np.ascontiguousarray(self.shape_cmd[2], dtype=np.float64), t, wind)
-            ok = fast.outputs_wind(m._plant, np.ascontiguousarray(x, dtype=np.float64),
-                                   np.ascontiguousarray(effort, dtype=np.float64), self._out,
-                                   t, self._wind_out)
-            # the wind at the stamp (inertial, m/s): steady part plus the gusts blowing now
-            self._out[self._wind_slot] = 0.0 if wind is None else m.wind.velocity(t)
+                self.core.prescribed_torque(x, self.shape_cmd[2])
+            ok = self.core.outputs(x, effort, self._out)
         except (ValueError, FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError):
             return None
-        return self._out if ok and np.all(np.isfinite(self._out[self._wind_slot])) else None
+        return self._out if ok else None
 
     def _state_message(self, x):
         """The ChainState for state ``x`` at the current time (a message object, for callers
