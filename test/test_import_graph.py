@@ -129,3 +129,49 @@ def test_every_module_file_is_in_the_graph(graph):
                     mod = rel.replace(os.sep, ".")
                     files.add(mod[:-len(".__init__")] if mod.endswith(".__init__") else mod)
     assert files <= set(graph.modules), sorted(files - set(graph.modules))
+
+
+def test_nothing_outside_the_model_library_imports_the_kernels_or_its_private_names(graph):
+    """The model's public API is what the nodes, the analysis and the controllers use: none
+    of their modules imports the compiled kernels or a ``_name`` of the model library."""
+    bad = []
+    for module in _internal(graph):
+        if module.startswith("snake_glider_sim.model"):
+            continue
+        for imported in graph.find_modules_directly_imported_by(module):
+            if not imported.startswith("snake_glider_sim.model"):
+                continue
+            for d in graph.get_import_details(importer=module, imported=imported):
+                line = d["line_contents"]
+                names = line.split(" import ", 1)[-1]
+                if imported.startswith("snake_glider_sim.model.kernels") or \
+                        " import kernels" in line or \
+                        any(n.strip(" ()").startswith("_") for n in names.split(",")):
+                    bad.append(f"{module} line {d['line_number']}: {line}")
+    assert not bad, bad
+
+
+def test_nothing_outside_the_model_library_reads_a_private_attribute_of_a_model():
+    """No ``model._x`` (or ``self.model._x``, ``m._x``) outside the model library: the nodes
+    use the model's public methods and the simulator core."""
+    import ast
+
+    bad = []
+    for pkg in PACKAGES:
+        for folder, _, names in os.walk(os.path.join(REPO, pkg)):
+            if "__pycache__" in folder or os.sep + "model" in folder[len(REPO):]:
+                continue
+            for name in names:
+                if not name.endswith(".py"):
+                    continue
+                path = os.path.join(folder, name)
+                for node in ast.walk(ast.parse(open(path).read())):
+                    if isinstance(node, ast.Attribute) and node.attr.startswith("_") and \
+                            not node.attr.startswith("__"):
+                        v = node.value
+                        owner = v.attr if isinstance(v, ast.Attribute) else \
+                            getattr(v, "id", None)
+                        if owner in ("model", "m", "still", "plant"):
+                            bad.append(f"{os.path.relpath(path, REPO)}:{node.lineno} "
+                                       f"{owner}.{node.attr}")
+    assert not bad, bad
