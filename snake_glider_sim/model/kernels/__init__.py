@@ -113,7 +113,12 @@ def _drop_stale_caches():
         pass
     try:
         for d in _dispatchers():
-            d._cache.flush()
+            # (the index file removed, not emptied: an empty one would read as "cached" to
+            # kernels_cached, and the sim would not say that it compiles)
+            try:
+                os.remove(d._cache._cache_file._index_path)
+            except FileNotFoundError:
+                pass
         os.makedirs(folder, exist_ok=True)
         tmp = f"{stamp}.{os.getpid()}"
         with open(tmp, "w") as fh:
