@@ -6,13 +6,17 @@ same message (every field, bit for bit; only wall-clock things such as the MCAP'
 times may differ), and the steps run 0, 1, 2, ... without a gap. Torque mode with LQR for
 n = 3, and position mode with the kinematic gait for n = 20.
 """
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ros_helpers import bag_mcap, new_domain, published_count, start, stop, without_repeats
+from ros_helpers import (bag_mcap, new_domain, published_count, ros_env, start, stop,
+                         without_repeats)
 
 pytestmark = pytest.mark.ros
 
@@ -89,3 +93,37 @@ def _payloads(folder, topic):
 
     with open(bag_mcap(folder), "rb") as fh:
         return [m.data for _, _, m in make_reader(fh).iter_messages(topics=[topic])]
+
+
+def test_the_ros_glide_is_the_librarys_zero_order_hold_loop_bit_for_bit(tmp_path):
+    """The sim node is a host over the library's core (model/stepper.py): a lockstep glide
+    through DDS (sim + lqr node + recorder, started by glide) flies exactly the library's
+    ``simulate_zoh`` with the same LQR, 100 Hz, 1 ms RK4 steps: every recorded state equals
+    the library's, bit for bit (the controller node's law takes the message's float64
+    numbers, the sim holds its float64 torques)."""
+    from snake_glider_sim.model import ChainModel, initial_state, lqr_controller
+    from snake_glider_sim.model.heading import simulate_zoh
+
+    ros2 = os.path.join(os.path.dirname(sys.executable), "ros2")
+    r = subprocess.run([ros2, "run", "snake_glider_sim", "glide", "--duration", "1",
+                        "--output", "g", "--no-rrd", "--no-markers"], cwd=tmp_path,
+                       env=ros_env(new_domain()), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    recorded = {}
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    with open(bag_mcap(tmp_path / "g"), "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, _, _, m in reader.iter_decoded_messages(topics=["/state"]):
+            v = (m.head_position, m.head_velocity, m.angular_velocity)
+            recorded[m.step] = np.concatenate([[v[0].x, v[0].y, v[0].z], m.euler,
+                                               [v[1].x, v[1].y, v[1].z],
+                                               [v[2].x, v[2].y, v[2].z],
+                                               m.shape_angle, m.shape_rate])
+    model = ChainModel(3)
+    x0 = initial_state(model, model.fixed_point(), 30.0, 40.0, 0.02)  # glide's defaults
+    run = simulate_zoh(model, x0, 1.0, lqr_controller(model))
+    assert sorted(recorded) == list(range(len(run.x))) == list(range(101))
+    differ = [k for k in range(len(run.x)) if not np.array_equal(run.x[k], recorded[k])]
+    assert not differ, (differ[:5], np.max(np.abs(run.x[differ[0]] - recorded[differ[0]])))
