@@ -58,6 +58,13 @@ class TravellingWaveGait:
         self.link1_in_wave = bool(link1_in_wave)
         self._phase = 2.0 * np.pi * np.arange(1, self.n_links + 1) / self.n_links
 
+    def compiled_form(self, base, frequency_hz):
+        """This gait inside the compiled integrator: ``base`` (a kernels ``Control`` in mode
+        1) with the wave of equation (7), one frequency per trajectory (array, Hz)."""
+        return base._replace(omega=2.0 * np.pi * frequency_hz, wave_A=float(self.amplitude_rad),
+                             wave_phase=np.ascontiguousarray(self._phase, dtype=float),
+                             wave_link1=bool(self.link1_in_wave))
+
     def __call__(self, t):
         A, w = self.amplitude_rad, 2.0 * np.pi * self.frequency_hz
         arg = self._phase - w * t

@@ -181,6 +181,18 @@ class LQRController:
     def __call__(self, t, x):
         return self.feedback(x) + self.periodic(t)
 
+    def compiled_form(self, base, amplitude, frequency_hz):
+        """This law inside the compiled integrator: ``base`` (a kernels ``Control`` in mode 0)
+        with its gain, fixed point and undulation, equations (5) and (6), one row per
+        trajectory of the normalised ``amplitude`` and ``frequency_hz`` (arrays, Hz)."""
+        alpha = np.array([undulation_alpha(self.h, ai, self.model.n, self.max_effort)
+                          for ai in amplitude])
+        return base._replace(K=np.ascontiguousarray(self.K, dtype=float),
+                             xr_e=np.ascontiguousarray(self.xr_e, dtype=float),
+                             tau_e=np.ascontiguousarray(self.tau_e, dtype=float),
+                             amplitude=np.ascontiguousarray(alpha[:, None] * self.h[None, :]),
+                             omega=2.0 * np.pi * frequency_hz)
+
 
 def control_effort(torque_amplitudes, n_links):
     """RMS joint-torque amplitude of equation (A.3): sqrt(sum_j tau_j^2 / n), N m."""

@@ -161,10 +161,8 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
     (None: ``model.wind`` for all). ``feedback``: "air" or "inertial" (module docstring).
     """
     from .kernels import passive_control
-    from .gait import TravellingWaveGait
     from .gait import MAX_FREQUENCY_HZ
-    from .lqr import (MAX_UNDULATION_AMPLITUDE, MAX_UNDULATION_FREQUENCY_HZ, LQRController,
-                      undulation_alpha)
+    from .lqr import MAX_UNDULATION_AMPLITUDE, MAX_UNDULATION_FREQUENCY_HZ
 
     limits = {"amplitude": MAX_UNDULATION_AMPLITUDE,
               "frequency_hz": MAX_FREQUENCY_HZ if gait is not None else
@@ -198,26 +196,22 @@ def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=
         wind = np.ascontiguousarray(wind, dtype=np.float64)
     base = passive_control(model.n, batch_size, mode=0 if gait is None else 1)._replace(
         wind=wind, air_feedback=feedback == "air")
-    if gait is not None:
-        if not isinstance(gait, TravellingWaveGait) or gait.n_links != model.n:
-            return None
-        f = per_trajectory(frequency_hz, gait.frequency_hz, "frequency_hz")
-        return base._replace(omega=2.0 * np.pi * f, wave_A=float(gait.amplitude_rad),
-                             wave_phase=np.ascontiguousarray(gait._phase, dtype=float),
-                             wave_link1=bool(gait.link1_in_wave))
-    if controller is None:
+    # Each law that can run compiled says so by its compiled_form (LQRController,
+    # TravellingWaveGait); any other callable runs from Python.
+    law = gait if gait is not None else controller
+    if law is None:
         return base
-    if not isinstance(controller, LQRController) or controller.model.n != model.n:
+    compiled_form = getattr(law, "compiled_form", None)
+    n = getattr(law, "n_links", None) if gait is not None else \
+        getattr(getattr(law, "model", None), "n", None)
+    if compiled_form is None or n != model.n:
         return None
-    a = per_trajectory(amplitude, controller.amplitude, "amplitude")
-    f = per_trajectory(frequency_hz, controller.frequency_hz, "frequency_hz")
-    alpha = np.array([undulation_alpha(controller.h, ai, model.n, controller.max_effort)
-                      for ai in a])
-    return base._replace(K=np.ascontiguousarray(controller.K, dtype=float),
-                         xr_e=np.ascontiguousarray(controller.xr_e, dtype=float),
-                         tau_e=np.ascontiguousarray(controller.tau_e, dtype=float),
-                         amplitude=np.ascontiguousarray(alpha[:, None] * controller.h[None, :]),
-                         omega=2.0 * np.pi * f)
+    if gait is not None:
+        return compiled_form(base, per_trajectory(frequency_hz, law.frequency_hz,
+                                                  "frequency_hz"))
+    a = per_trajectory(amplitude, law.amplitude, "amplitude")
+    f = per_trajectory(frequency_hz, law.frequency_hz, "frequency_hz")
+    return compiled_form(base, a, f)
 
 
 @dataclass
