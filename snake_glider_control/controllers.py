@@ -21,22 +21,10 @@ from rclpy.node import Node  # noqa: E402
 
 from snake_glider_msgs.msg import ChainState, JointCommand  # noqa: E402
 
-from snake_glider_sim.model.chain import body_from_inertial  # noqa: E402
+from snake_glider_sim.model.chain import air_relative  # noqa: E402
 from snake_glider_sim.model.joint_trajectory import MAX_POINTS as MAX_TRAJECTORY_POINTS  # noqa: E402,E501
 from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveGait,  # noqa: E402
                                     lqr_controller, torque_undulation_controller)
-
-
-def air_relative(x, wind_inertial):
-    """State ``x`` with its body velocity taken relative to the air, ``v - C w`` (``w``: the
-    state message's ``wind_velocity``, inertial, m/s): what the laws are designed on (the
-    fixed point is an equilibrium relative to the air; the library's simulate feeds its
-    controllers the same, ``feedback="air"``). ``x`` itself in still air."""
-    if not (wind_inertial[0] or wind_inertial[1] or wind_inertial[2]):
-        return x
-    x = np.array(x, dtype=float)
-    x[6:9] -= body_from_inertial(x[3], x[4], x[5]) @ wind_inertial
-    return x
 
 
 class ControllerNode(Node):

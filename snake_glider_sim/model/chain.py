@@ -114,6 +114,30 @@ def body_from_inertial(phi, psi, chi):
     ])
 
 
+def air_relative(x, wind_inertial):
+    """State ``x`` with its body velocity taken relative to the air, ``v - C w``.
+
+    Parameters
+    ----------
+    x : array_like, (state_size,)
+        A state (body velocity at ``x[6:9]``, m/s; Euler angles at ``x[3:6]``, rad).
+    wind_inertial : array_like, (3,)
+        The wind at the chain, inertial components, m/s.
+
+    Returns
+    -------
+    ndarray
+        A copy of ``x`` with ``v - C w`` (what an air-data sensor measures, and what the laws
+        are designed on: the fixed point is an equilibrium relative to the air); ``x`` itself
+        when the wind is zero.
+    """
+    if not (wind_inertial[0] or wind_inertial[1] or wind_inertial[2]):
+        return x
+    x = np.array(x, dtype=float)
+    x[6:9] -= body_from_inertial(x[3], x[4], x[5]) @ wind_inertial
+    return x
+
+
 def euler_rates(phi, psi, omega):
     """Equation (3): d(phi, psi, chi)/dt = J(phi, psi) omega for 3-2-1 Euler angles."""
     p, q, r = omega
@@ -284,10 +308,9 @@ class ChainModel:
         the air at time ``t`` (s), ``v - C w(t)``: what an air-data sensor measures, and what
         the compiled torque law feeds back by default. Equal to x in still air."""
         x = self.check_state(x).copy()
-        w = self._wind_body(x, t, self._wind)
-        if w is not None:
-            x[self.slices["velocity"]] -= w
-        return x
+        if self._wind.is_still:
+            return x
+        return air_relative(x, self._wind.velocity(float(t)))
 
     def _wind_body(self, x, t, wind):
         """C w(t) (body components, m/s) at state x, or None in still air (NumPy)."""
