@@ -70,8 +70,7 @@ class ChainSimulator:
         self.model.wind = wind
         # The kernels' wind argument: None in still air (their windless specialisation, as
         # rk4_period passes it); the message numbers take the flat encoding (zeros: still).
-        w = self.model.wind
-        self._wind_array = None if w.is_still else w.to_array()
+        self._wind_array = self.model._wind_array(self.model.wind)
         self._wind_out = _STILL if self._wind_array is None else self._wind_array
 
     # ------------------------------------------------------------------ time

@@ -1050,8 +1050,8 @@ class SimNode(Node):
         values = self._outputs(self.x)
         status = self._status_now()
         if values is None:
-            # docs/failure_behaviour.md promises that no non-finite number is ever published: freeze at the
-            # last state that gave a finite message and report FAILED.
+            # docs/failure_behaviour.md promises that no non-finite number is ever published:
+            # freeze at the last state that gave a finite message and report FAILED.
             self.status = ChainState.STATUS_FAILED
             if not self._failure_logged:
                 self._failure_logged = True
