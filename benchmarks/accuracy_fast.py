@@ -21,7 +21,7 @@ import numpy as np
 
 from snake_glider_sim.model import (ChainModel, initial_state, simulate,
                                     torque_undulation_controller)
-from snake_glider_sim.model.simulate import simulate_batch
+from snake_glider_sim.model.batch import simulate_batch
 
 
 def reference(args):

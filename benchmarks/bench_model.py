@@ -30,7 +30,7 @@ from snake_glider_sim.analysis.cells import grid_cells, torque_undulation_outcom
 from snake_glider_sim.model import (ChainModel, initial_state, lqr_controller,  # noqa: E402
                                     simulate, torque_undulation_controller)
 from snake_glider_sim.model.kernels import rhs_torque_batch  # noqa: E402
-from snake_glider_sim.model.simulate import simulate_batch  # noqa: E402
+from snake_glider_sim.model.batch import simulate_batch  # noqa: E402
 
 CORES = os.cpu_count()
 QUADRANT_DEG = np.arange(0.0, 90.1, 5.0)        # figure 4's phi_i and psi_i (19 values)

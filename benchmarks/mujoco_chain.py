@@ -35,7 +35,7 @@ def chain_mjcf(model, timestep=0.001, integrator="Euler"):
 
 def mujoco_state(model, x):
     """(qpos, qvel) of the MuJoCo chain for our state x."""
-    from snake_glider_sim.model.chain import body_from_inertial, quaternion_from_matrix
+    from snake_glider_sim.model.frames import body_from_inertial, quaternion_from_matrix
 
     s = model.slices
     C = body_from_inertial(*x[s["euler"]])

@@ -19,8 +19,8 @@ from snake_glider_sim.model import (ChainModel, ModelInputError, TravellingWaveG
                                     torque_undulation_controller)
 from snake_glider_sim.model import kernels as fast
 from snake_glider_sim.model.kernels import dopri
-from snake_glider_sim.model.simulate import (passive_initial_state, rk4_period, rk4_step,
-                                             simulate_batch)
+from snake_glider_sim.model.batch import simulate_batch
+from snake_glider_sim.model.simulate import passive_initial_state, rk4_period, rk4_step
 
 
 def random_state(model, rng):

@@ -6,13 +6,15 @@ import numpy as np
 import pytest
 
 from snake_glider_sim.analysis.cli import main
-from snake_glider_sim.analysis.gust import (CONTROL_DT_S, DIRECTIONS, GUST_DEFAULTS,
-                                            GUST_QUICK, HEADING_LAWS, LIMIT_COLUMNS, N_SUB,
-                                            RUN_COLUMNS, _Case, gust_wind, setup)
+from snake_glider_sim.analysis.gust import (GUST_DEFAULTS, GUST_QUICK, LIMIT_COLUMNS,
+                                            RUN_COLUMNS, _Case)
+from snake_glider_sim.analysis.gust_cases import (CONTROL_DT_S, DIRECTIONS, HEADING_LAWS, N_SUB,
+                                                  gust_wind, setup)
 from snake_glider_sim.analysis.tables import read_rows
 from snake_glider_sim.model import ChainModel, simulate
 from snake_glider_sim.model.heading import com_velocity
-from snake_glider_sim.model.simulate import DIVERGENCE_ANGLE_DEG, rk4_step
+from snake_glider_sim.model.limits import DIVERGENCE_ANGLE_DEG
+from snake_glider_sim.model.simulate import rk4_step
 
 from test_analysis import png_ok, run
 

@@ -1,4 +1,5 @@
-"""The heading definition, the yaw-rate measurement and the heading law (model/heading.py).
+"""The heading definition, the yaw-rate measurement and the heading law (model/heading.py,
+turn_calibration.py, heading_controller.py, zoh.py).
 
 Bounds on turn times are the study's measured values (STUDIES.md,
 docs/studies/heading_summary.txt) with a margin: undulation 90 deg in 5.34 s (n = 4) and
@@ -11,9 +12,11 @@ import numpy as np
 import pytest
 
 from snake_glider_sim.model import ChainModel, ModelInputError, initial_state
-from snake_glider_sim.model.heading import (HeadingController, TurnSetting, calibrate_turns,
-                                            com_velocity, flipped_h, heading, mean_yaw_rate,
-                                            measure_yaw_rates, mirror_state, simulate_zoh)
+from snake_glider_sim.model.heading import com_velocity, heading, mean_yaw_rate, mirror_state
+from snake_glider_sim.model.heading_controller import HeadingController
+from snake_glider_sim.model.turn_calibration import (TurnSetting, calibrate_turns, flipped_h,
+                                                     measure_yaw_rates)
+from snake_glider_sim.model.zoh import simulate_zoh
 from snake_glider_sim.model.lqr import torque_undulation_controller
 
 

@@ -102,7 +102,7 @@ def test_the_ros_glide_is_the_librarys_zero_order_hold_loop_bit_for_bit(tmp_path
     the library's, bit for bit (the controller node's law takes the message's float64
     numbers, the sim holds its float64 torques)."""
     from snake_glider_sim.model import ChainModel, initial_state, lqr_controller
-    from snake_glider_sim.model.heading import simulate_zoh
+    from snake_glider_sim.model.zoh import simulate_zoh
 
     ros2 = os.path.join(os.path.dirname(sys.executable), "ros2")
     r = subprocess.run([ros2, "run", "snake_glider_sim", "glide", "--duration", "1",

@@ -8,7 +8,7 @@ a gait frequency (figure 8A). The outcome follows the paper: diverged if |phi| o
 reaches 80 deg within 15 s.
 
 Cells are evaluated in batches with the compiled integrator
-(:func:`snake_glider_sim.model.simulate.simulate_batch`), which spreads a batch over the
+(:func:`snake_glider_sim.model.batch.simulate_batch`), which spreads a batch over the
 local cores.
 """
 from __future__ import annotations
@@ -16,7 +16,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import ChainModel, ModelInputError, TravellingWaveGait, initial_state
-from ..model.simulate import DEFAULT_HORIZON_S, passive_initial_state, simulate_batch
+from ..model.batch import simulate_batch
+from ..model.limits import DEFAULT_HORIZON_S
+from ..model.simulate import passive_initial_state
 
 #: Columns of a torque-undulation cell.
 TORQUE_CELL = ("phi_i_deg", "psi_i_deg", "amplitude", "frequency_hz")

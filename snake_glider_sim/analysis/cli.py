@@ -26,7 +26,7 @@ import time
 from ..model import ModelInputError
 from ..model.chain import MAX_LINKS
 from ..model.lqr import BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT
-from ..model.simulate import MAX_T_FINAL_S
+from ..model.limits import MAX_T_FINAL_S
 from . import gust, steering, studies
 from .runner import SweepRunner
 

@@ -5,7 +5,7 @@
 * ``lqr``: LQR about the fixed point (equation 5), n = 3;
 * ``torque_undulation``: LQR + torque undulation (equation 6; ``--amplitude``,
   ``--frequency-hz``, default 0.5 and 1.4 Hz, figure 3's run), n = 3;
-* ``heading_hold``: the heading controller of :mod:`snake_glider_sim.model.heading` (the
+* ``heading_hold``: the heading controller of :mod:`snake_glider_sim.model.heading_controller` (the
   paper's switched torque undulation, law "undulation") with its goal at the initial heading,
   flown at the control rate (100 Hz zero-order hold, ``rk4_period`` with 10 RK4 steps of
   1 ms, the gust evaluated at the stage times), n = 3; ``heading_hold_yaw`` is the same with
@@ -38,42 +38,33 @@ results before them, so a re-run finds every chunk in ``<output>/.cache``).
 
 Controllers see the state with the body velocity relative to the air (``--feedback air``,
 what an air-data sensor measures; the default of
-:func:`~snake_glider_sim.model.simulate.simulate_batch`) or the inertial one (``inertial``).
+:func:`~snake_glider_sim.model.batch.simulate_batch`) or the inertial one (``inertial``).
 For the heading controllers that state also gives the heading they hold.
 
 Outputs: ``gust.csv`` (one row per controller, direction and length: the limits),
 ``gust_runs.csv`` (every simulated trajectory), ``gust.png`` and ``gust_summary.txt``.
+
+This module holds the options and the search; :mod:`.gust_cases` the cases (models, laws,
+winds, the evaluation of a chunk of cells) and :mod:`.gust_report` the summary and figure.
 """
 from __future__ import annotations
 
 import math
 import os
-from functools import lru_cache
 
 import numpy as np
 
-from ..model import (ChainModel, ModelInputError, TravellingWaveGait, initial_state,
-                     lqr_controller, torque_undulation_controller)
-from ..model.heading import HeadingController, com_velocity, heading
-from ..model.lqr import default_weights
-from ..model.simulate import (DIVERGENCE_ANGLE_DEG, FEEDBACKS, passive_initial_state,
-                              rk4_period, simulate_batch)
+from ..model import ModelInputError
+from ..model.limits import FEEDBACKS
 from ..model.wind import (DEFAULT_ENCOUNTER_SPEED_M_S, MAX_GUST_LENGTH_M, MAX_SPEED_M_S,
-                          MIN_GUST_DURATION_S, Gust, Wind)
+                          MIN_GUST_DURATION_S)
+from .gust_cases import CONTROLLERS, DIRECTIONS
+from .gust_report import figure, summary
 from .tables import chunked, write_rows
 
-#: Controllers of the study: name -> (link number, how it is flown).
-CONTROLLERS = {"lqr": 3, "torque_undulation": 3, "heading_hold": 3, "heading_hold_yaw": 3,
-               "kinematic": 20}
-#: Heading law of each heading controller.
-HEADING_LAWS = {"heading_hold": "undulation", "heading_hold_yaw": "yaw_feedback"}
-#: Gust directions.
-DIRECTIONS = ("lateral_left", "lateral_right", "up", "down")
 #: Relative cost of one trajectory (sets the chunk size: chunk_size / cost per task).
 COST = {"lqr": 1, "torque_undulation": 1, "heading_hold": 8, "heading_hold_yaw": 8,
         "kinematic": 16}
-#: Control rate of the heading controllers, s, and RK4 steps per control period.
-CONTROL_DT_S, N_SUB = 0.01, 10
 
 #: Paper-size defaults and the quick preset (merged into cli.DEFAULTS / cli.QUICK).
 GUST_DEFAULTS = {
@@ -187,105 +178,6 @@ def check_options(opts):
     return lengths, peaks
 
 
-# ---------------------------------------------------------------------------- the cases
-@lru_cache(maxsize=16)
-def setup(controller, amplitude=0.5, frequency_hz=1.4, gait_frequency_hz=1.6,
-          velocity_deviation=0.02, max_effort=0.0005, lqr_max_torque=0.0005):
-    """(model, law, x0, directions) of one controller: ``law`` the LQRController,
-    TravellingWaveGait or HeadingController; ``directions`` a dict name -> unit 3-vector
-    (inertial) from the initial horizontal CoM velocity."""
-    if controller not in CONTROLLERS:
-        raise ModelInputError(f"unknown controller {controller!r}; known: {tuple(CONTROLLERS)}")
-    model = ChainModel(CONTROLLERS[controller])
-    if controller == "kinematic":
-        law = TravellingWaveGait(model.n, gait_frequency_hz)
-        x0 = passive_initial_state(model, law)
-    else:
-        Q, R = default_weights(model, max_torque=lqr_max_torque)
-        if controller == "lqr":
-            law = lqr_controller(model, Q=Q, R=R)
-        elif controller == "torque_undulation":
-            law = torque_undulation_controller(model, amplitude=amplitude,
-                                               frequency_hz=frequency_hz, Q=Q, R=R,
-                                               max_effort=max_effort)
-        else:
-            law = HeadingController(model, law=HEADING_LAWS[controller],
-                                    lqr_max_torque=lqr_max_torque, max_effort=max_effort)
-        x0 = initial_state(model, law.fixed_point, 0.0, 0.0, velocity_deviation)
-        if controller in HEADING_LAWS:
-            law.set_goal(float(heading(model, x0)))     # heading hold: the initial heading
-    v = com_velocity(model, x0)
-    horizontal = np.array([v[0], v[1], 0.0]) / math.hypot(v[0], v[1])
-    left = np.cross([0.0, 0.0, 1.0], horizontal)
-    dirs = {"lateral_left": left, "lateral_right": -left, "up": np.array([0.0, 0.0, 1.0]),
-            "down": np.array([0.0, 0.0, -1.0])}
-    return model, law, x0, dirs
-
-
-def _setup_of(task):
-    return setup(task["controller"], float(task["amplitude"]), float(task["frequency_hz"]),
-                 float(task["gait_frequency_hz"]), float(task["velocity_deviation"]),
-                 float(task["max_effort"]), float(task["lqr_max_torque"]))
-
-
-def gust_wind(task, direction_vector, length_m, peak_m_s):
-    """The Wind of one cell: a single 1-cosine gust (still air for a zero peak)."""
-    if peak_m_s == 0.0:
-        return Wind.still()
-    return Wind(gusts=[Gust(float(task["gust_start_s"]), float(peak_m_s), float(length_m),
-                            direction_vector, float(task["encounter_speed_m_s"]))])
-
-
-def zoh_run(plant, controller, x0, t_final, feedback="air", control_dt=CONTROL_DT_S,
-            n_sub=N_SUB, divergence_deg=DIVERGENCE_ANGLE_DEG):
-    """Fly a stateful ``controller(t, x) -> tau`` at the control rate in ``plant.wind``:
-    torque held over each period of ``control_dt`` s, ``n_sub`` RK4 steps per period
-    (``rk4_period`` from the period's start time, so the wind is the wind of that time).
-    The controller sees the air-relative state (``feedback="air"``) or the inertial one.
-    Returns (diverged, divergence_time_s or NaN, peak |phi| deg, peak |psi| deg), |phi|, |psi|
-    checked at the control rate. (What ``heading.simulate_zoh`` does, except that it calls
-    ``rk4_period`` without ``t0``: every period integrated as if it began at t = 0, so a gust
-    that starts later is never felt.)"""
-    if hasattr(controller, "reset"):
-        controller.reset()
-    x = np.array(x0, dtype=float)
-    limit = math.radians(divergence_deg)
-    peak = np.abs(x[3:5]).copy()
-    dt = control_dt / n_sub
-    steps = int(round(t_final / control_dt))
-    windy = not plant.wind.is_still and feedback == "air"
-    for k in range(steps):
-        t = k * control_dt
-        seen = plant.air_relative_state(t, x) if windy else x
-        tau = np.asarray(controller(t, seen), dtype=float)
-        x, done = rk4_period(plant, x, dt, n_sub, tau=tau, t0=t)
-        peak = np.maximum(peak, np.abs(x[3:5]))
-        if done < n_sub or max(abs(x[3]), abs(x[4])) >= limit:
-            return True, (k + 1) * control_dt, *np.degrees(np.minimum(peak, limit))
-    return False, float("nan"), *np.degrees(peak)
-
-
-def evaluate_gust(task):
-    """Outcomes (k, 4: diverged, divergence_time_s, peak_phi_deg, peak_psi_deg) of a chunk
-    of cells ``[direction index, length_m, peak_m_s]`` of one controller."""
-    model, law, x0, dirs = _setup_of(task)
-    cells = [(DIRECTIONS[int(c[0])], float(c[1]), float(c[2])) for c in task["cells"]]
-    winds = [gust_wind(task, dirs[d], L, p) for d, L, p in cells]
-    t_final = float(task["t_final"])
-    if task["controller"] in HEADING_LAWS:
-        plant = ChainModel(model.n)       # the controller's own model stays in still air
-        out = []
-        for w in winds:
-            plant.wind = w
-            out.append(zoh_run(plant, law, x0, t_final, task["feedback"]))
-        return np.array(out, dtype=float)
-    X0 = np.repeat(x0[None, :], len(cells), axis=0)
-    if task["controller"] == "kinematic":
-        r = simulate_batch(model, X0, t_final, gait=law, winds=winds)
-    else:
-        r = simulate_batch(model, X0, t_final, law, winds=winds, feedback=task["feedback"])
-    return np.column_stack([r.diverged.astype(float), r.divergence_time,
-                            np.degrees(r.peak_phi), np.degrees(r.peak_psi)])
 
 
 # ---------------------------------------------------------------------------- the search
@@ -392,110 +284,3 @@ def run_gust(opts, runner):
     figure(os.path.join(out, "gust.png"), rows, controllers, directions, peaks[-1],
            opts.encounter_speed_m_s)
     return summary(rows, controllers, directions, lengths, opts, len(runs), round_)
-
-
-def _fmt_limit(row):
-    lo, censored = row[5], row[7]
-    if not np.isfinite(lo):
-        return "  none"
-    return (f">{lo:5.3g}" if censored else f"{lo:6.3g}") + ("*" if row[8] else " ")
-
-
-def summary(rows, controllers, directions, lengths, opts, n_runs, n_rounds):
-    """Summary lines: the table (survivable peak, m/s) and what it says."""
-    by = {(r[0], r[2], r[3]): r for r in rows}
-    lines = [f"largest 1-cosine gust peak (m/s) survived without |phi| or |psi| reaching "
-             f"{DIVERGENCE_ANGLE_DEG:g} deg in {opts.t_final:g} s; gust from "
-             f"{opts.gust_start_s:g} s, duration = length / {opts.encounter_speed_m_s:g} m/s; "
-             f"resolution {opts.tolerance_m_s:g} m/s; feedback {opts.feedback}; "
-             f"{n_runs} trajectories in {n_rounds} rounds",
-             "(> : every grid peak survived; * : a stronger grid gust than the first failure "
-             "survived, survival not monotone in the peak)"]
-    head = f"{'controller':<18} {'n':>3} {'direction':<14}" + "".join(
-        f" {f'{L:g} m':>8}" for L in lengths)
-    lines += [head, "-" * len(head)]
-    for c in controllers:
-        for d in directions:
-            lines.append(f"{c:<18} {CONTROLLERS[c]:>3} {d:<14}" + "".join(
-                f" {_fmt_limit(by[(c, d, L)]):>8}" for L in lengths))
-    # What the table says, computed from it.
-    lim = {k: (r[5] if np.isfinite(r[5]) else 0.0) for k, r in by.items()}
-    for d in directions:
-        mean = {c: float(np.mean([lim[(c, d, L)] for L in lengths])) for c in controllers}
-        best = max(mean, key=mean.get)
-        lines.append(f"{d}: best {best} (mean limit over the lengths {mean[best]:.3g} m/s); "
-                     + ", ".join(f"{c} {m:.3g}" for c, m in mean.items()))
-    if len(lengths) > 1:
-        for c in controllers:
-            trend = []
-            for d in directions:
-                v = [lim[(c, d, L)] for L in lengths]
-                trend.append(f"{d} {v[0]:.3g} -> {v[-1]:.3g}")
-            lines.append(f"{c}: limit from {lengths[0]:g} m to {lengths[-1]:g} m: "
-                         + ", ".join(trend))
-    # A steady wind changes nothing relative to the air (the wind invariant): in the frame of
-    # the air a gust acts as a uniform extra body force -dw/dt (apparent gravity g - dw/dt),
-    # largest pi * peak / T; a gust short against the closed loop acts by its impulse,
-    # the integral of w, peak * T / 2.
-    for c in controllers:
-        acc = [np.mean([by[(c, d, L)][14] for d in directions]) for L in lengths]
-        imp = [np.mean([by[(c, d, L)][15] for d in directions]) for L in lengths]
-        lines.append(f"{c}: at the limit, mean over the directions by length: largest wind "
-                     "acceleration pi peak / T " + ", ".join(
-                         f"{L:g} m {a:.3g}" for L, a in zip(lengths, acc)) + " m/s^2; "
-                     "impulse peak T / 2 " + ", ".join(
-                         f"{L:g} m {i:.3g}" for L, i in zip(lengths, imp)) + " m")
-    base = {c: max(by[(c, d, L)][10] for d in directions for L in lengths)
-            for c in controllers}
-    lines.append("largest |phi|/|psi| without a gust (deg): " + ", ".join(
-        f"{c} {b:.1f}" for c, b in base.items()))
-    return lines
-
-
-def figure(path, rows, controllers, directions, grid_max, encounter):
-    """Survivable peak against gust length, one panel per direction, one line per
-    controller (open triangle: censored, the limit is above the grid; black star: survival
-    not monotone in the peak)."""
-    from .figures import pyplot, save
-
-    plt = pyplot()
-    from matplotlib.ticker import NullFormatter, ScalarFormatter
-
-    fig, axes = plt.subplots(1, len(directions), figsize=(4.3 * len(directions), 4.0),
-                             squeeze=False, sharey=True)
-    limits = [r[5] for r in rows if np.isfinite(r[5]) and r[5] > 0]
-    ymin, ymax = (min(limits), max(limits)) if limits else (1.0, grid_max)
-    for ax, d in zip(axes[0], directions):
-        for k, c in enumerate(controllers):
-            sel = sorted((r for r in rows if r[0] == c and r[2] == d), key=lambda r: r[3])
-            L = np.array([r[3] for r in sel])
-            lo = np.array([r[5] for r in sel], dtype=float)
-            hi = np.array([r[6] for r in sel], dtype=float)
-            cens = np.array([bool(r[7]) for r in sel])
-            line, = ax.plot(L, lo, "o-", color=f"C{k}", label=f"{c} (n = {CONTROLLERS[c]})")
-            ok = np.isfinite(hi)
-            ax.vlines(L[ok], lo[ok], hi[ok], color=line.get_color(), lw=3, alpha=0.5)
-            if cens.any():
-                ax.plot(L[cens], lo[cens], "^", mfc="white", color=line.get_color(), ms=9)
-            nonmono = np.array([bool(r[8]) for r in sel])
-            if nonmono.any():
-                ax.plot(L[nonmono], lo[nonmono], "*", color="k", ms=5, zorder=5)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        lengths = sorted({r[3] for r in rows})
-        ax.set_xticks(lengths)
-        ax.xaxis.set_major_formatter(ScalarFormatter())
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_yticks([t for t in (0.5, 1, 2, 5, 10, 20, 50, 100)
-                       if ymin / 1.5 <= t <= ymax * 1.5])
-        ax.yaxis.set_major_formatter(ScalarFormatter())
-        ax.yaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel(f"gust length (m); duration = length / {encounter:g} m/s")
-        ax.set_title(d.replace("_", " "))
-        ax.grid(alpha=0.3, which="both")
-    axes[0, 0].set_ylabel("largest survived peak (m/s)")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Gust rejection: largest 1-cosine gust survived (80 deg criterion; bar: up "
-                 f"to the first failure; black star: a stronger grid gust survived; open "
-                 f"triangle: all peaks up to {grid_max:g} m/s survived)", fontsize=10)
-    save(fig, path)

@@ -32,7 +32,7 @@ import numpy as np
 from ..model import ChainModel, ModelInputError, torque_undulation_controller
 from ..model.lqr import default_weights
 from .cells import kinematic_undulation_outcomes, torque_undulation_outcomes
-from .gust import evaluate_gust
+from .gust_cases import evaluate_gust
 from .steering import EVALUATORS
 
 #: Seconds to wait for a Dask scheduler (--scheduler) to answer before giving up.

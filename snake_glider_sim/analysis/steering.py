@@ -9,7 +9,7 @@ CoM velocity, :mod:`snake_glider_sim.model.heading`; with three harmonics of the
 undulation frequency in the fit, so the ripple does not bias it) over the second half of the
 run; the slopes over the two halves of that window say whether the transient is over.
 
-``heading``: the heading controller of :mod:`snake_glider_sim.model.heading`, both laws
+``heading``: the heading controller of :mod:`snake_glider_sim.model.heading_controller`, both laws
 ("undulation": the paper's switched torque undulation; "yaw_feedback": the LQR with a yaw
 term), flown as the sim node flies it (100 Hz zero-order hold, ``rk4_period`` with 10 RK4
 steps of 1 ms): goal changes from the fixed point (time to within 5 deg, overshoot, altitude
@@ -25,10 +25,12 @@ from functools import lru_cache
 import numpy as np
 
 from ..model import ChainModel, ModelInputError, initial_state, torque_undulation_controller
-from ..model.heading import (HeadingController, flipped_h, heading, mean_yaw_rate,
-                             measure_yaw_rates, mirror_fixed_point, simulate_zoh)
+from ..model.heading import heading, mean_yaw_rate, mirror_fixed_point
+from ..model.heading_controller import HeadingController
+from ..model.limits import DIVERGENCE_ANGLE_DEG
 from ..model.lqr import default_weights, undulation_alpha
-from ..model.simulate import DIVERGENCE_ANGLE_DEG
+from ..model.turn_calibration import flipped_h, measure_yaw_rates
+from ..model.zoh import simulate_zoh
 from . import figures
 from .tables import below_limit, chunked, frange, percent, write_rows
 

@@ -16,7 +16,8 @@ from ..model import (ChainModel, TravellingWaveGait, initial_state, lqr_controll
                      torque_undulation_controller)
 from ..model.lqr import linearize
 from ..model.lqr import default_weights
-from ..model.simulate import DIVERGENCE_ANGLE_DEG, passive_initial_state
+from ..model.limits import DIVERGENCE_ANGLE_DEG
+from ..model.simulate import passive_initial_state
 from . import figures
 from .cells import OUTCOME, TORQUE_CELL, grid_cells
 from .tables import below_limit, chunked, frange, percent, write_rows

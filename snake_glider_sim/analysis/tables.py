@@ -9,7 +9,7 @@ import csv
 
 import numpy as np
 
-from ..model.simulate import DIVERGENCE_ANGLE_DEG
+from ..model.limits import DIVERGENCE_ANGLE_DEG
 
 
 def frange(spec):

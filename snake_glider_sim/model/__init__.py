@@ -1,6 +1,6 @@
 """The n-chain glider model of Jafari, Tahmasian, Ross and Socha (2017), as a library.
 
-Python, NumPy, SciPy and Numba (the compiled fast path, :mod:`.fast`): no ROS import anywhere
+Python, NumPy, SciPy and Numba (the compiled fast path, :mod:`.kernels`): no ROS import anywhere
 in this package. Frames and sign conventions are documented once, in
 :mod:`snake_glider_sim.model.chain`.
 
@@ -23,17 +23,21 @@ simulate_batch(model, X0, t_final, controller=None, gait=None, amplitude=..., fr
     (each in its own wind with ``winds``).
 """
 from .airfoil import CoefficientTable
-from .chain import ChainModel, StateFields, Telemetry, velocity_aligned_angles
+from .batch import BatchResult, simulate_batch
+from .chain import ChainModel
 from .errors import ModelInputError
 from .fixed_point import (DEFAULT_FAMILY_MEMBER, FixedPoint, family_member, find_fixed_points,
                           glide_angle_of_attack)
+from .frames import velocity_aligned_angles
 from .gait import TravellingWaveGait
+from .limits import DIVERGENCE_ANGLE_DEG
 from .lqr import (LQRController, control_effort, default_weights, linearize, lqr_controller,
                   select_fixed_point, state_space, torque_undulation_controller,
                   undulation_alpha)
 from .parameters import Parameters
-from .simulate import (DIVERGENCE_ANGLE_DEG, BatchResult, Trajectory, initial_state, simulate,
-                       simulate_batch)
+from .simulate import Trajectory, initial_state, simulate
+from .state import StateFields
+from .telemetry import Telemetry
 from .wind import Gust, Wind
 
 __all__ = [

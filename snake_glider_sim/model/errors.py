@@ -1,5 +1,7 @@
-"""Error types raised by the model library at its boundary, and the check of a number
-argument that raises them."""
+"""Error types raised by the model library at its boundary, and the checks of number
+arguments that raise them."""
+import math
+
 import numpy as np
 
 
@@ -29,4 +31,28 @@ def check_number(value, name, lo, hi, unit):
         shown = shown if len(shown) <= 60 else shown[:57] + "..."
         raise ModelInputError(f"{name} must be a finite number in {lo:g}..{hi:g} {unit}, got "
                               f"{shown}")
+    return v
+
+
+def check_angle(value, name):
+    """``value`` as a float if it is a finite number (an angle or a time), else
+    ModelInputError naming ``name``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ModelInputError(f"{name} must be a number (rad), got {value!r}") from None
+    if not math.isfinite(v):
+        raise ModelInputError(f"{name} must be finite (rad), got {value!r}")
+    return v
+
+
+def check_positive(value, name, unit):
+    """``value`` as a float if it is a finite number > 0, else ModelInputError naming
+    ``name`` and its ``unit``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ModelInputError(f"{name} must be a number ({unit}), got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ModelInputError(f"{name} must be a positive number ({unit}), got {value!r}")
     return v

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from .blas import one_blas_thread
+from .equations import mass_matrix_and_drift
 from .errors import ModelInputError
 
 #: Spurious roots: angles of attack above this (from the table extension) are rejected.
@@ -151,8 +152,8 @@ def family_member(model, sweep_deg, pattern):
 
 
 def _finish(model, x, family=None):
-    M, f = model._terms(0.0, 0.0, x[6:9], x[9:12], x[model.slices["theta"]],
-                        np.zeros(model.n_joints))
+    M, f = mass_matrix_and_drift(model, 0.0, 0.0, x[6:9], x[9:12], x[model.slices["theta"]],
+                                 np.zeros(model.n_joints))
     tau = -np.linalg.solve(model.torque_map, f[6:])
     tel = model.telemetry(x, still_air=True)
     return FixedPoint(state=x, torque=tau, angle_of_attack_deg=tel.angle_of_attack_deg,
@@ -196,7 +197,8 @@ def find_fixed_points(model, n_starts=60, seed=0, tol=1e-9):
     def residual(z):
         x = x_base.copy()
         x[idx] = z
-        _, f = model._terms(0.0, 0.0, x[6:9], x[9:12], x[12:12 + nj], np.zeros(nj))
+        _, f = mass_matrix_and_drift(model, 0.0, 0.0, x[6:9], x[9:12], x[12:12 + nj],
+                                     np.zeros(nj))
         return f[:6]
 
     V0 = family_member(model, 0.0, "A" * nj).velocity

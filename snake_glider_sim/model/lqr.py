@@ -19,6 +19,7 @@ import numpy as np
 from .blas import one_blas_thread
 from .errors import ModelInputError, check_number
 from .fixed_point import dominant_pole, family_member, non_folding_patterns
+from .limits import check_model
 
 #: Bryson's rule: expected deviation of each reduced-state group (rad, m/s, rad/s).
 BRYSON_MAX_DEVIATION = {
@@ -130,7 +131,7 @@ def state_space(model, fixed_point=None):
     """
     import control  # (here, not at the top: the nodes and the studies never need it)
 
-    _check_model(model)
+    check_model(model)
     if fixed_point is None:
         fixed_point = model.fixed_point()
     _check_fixed_point(model, fixed_point)
@@ -226,13 +227,6 @@ def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EF
     return amplitude * max_effort / effort_h
 
 
-def _check_model(model, what="model"):
-    from .chain import ChainModel
-
-    if not isinstance(model, ChainModel):
-        raise ModelInputError(f"{what} must be a ChainModel, got {type(model).__name__}")
-
-
 def _check_fixed_point(model, fixed_point):
     """A fixed point of this model: ``state`` (state_size) and ``torque`` (n-1), finite."""
     try:
@@ -263,7 +257,7 @@ def _design(model, fixed_point, Q, R):
     # the linearisation as python-control's system)
     from scipy.linalg import solve_continuous_are
 
-    _check_model(model)
+    check_model(model)
     if model.n < 3:
         raise ModelInputError(f"LQR needs n_links >= 3 (two joint torques to control roll "
                               f"and pitch, section 2.3); got n_links={model.n}")

@@ -2,7 +2,7 @@
 
 Both statements of the equations take their numbers from here: the NumPy reference
 (:class:`~snake_glider_sim.model.chain.ChainModel`, the readable one and the tests' oracle) and
-the compiled kernels (:mod:`.fast`). This module imports neither of them, so neither imports the
+the compiled kernels (:mod:`.kernels`). This module imports neither of them, so neither imports the
 other to get its constants (chain imports fast to dispatch; fast imports only this module).
 
 Jafari et al. 2017, section 2.1: n identical links of mass m = M / n and length l = L / n,
@@ -37,7 +37,7 @@ Plant = namedtuple("Plant", [
 
 #: Largest chain ChainModel builds (links). Memory and time grow with n^2 (the (n, n-1) shape
 #: Jacobian; one right-hand side call at n = 1000 takes about a second); the ROS nodes accept
-#: 2..100 (nodes.common.MAX_LINKS), bag files up to 1000.
+#: 2..100 (ros.names.MAX_LINKS), bag files up to 1000.
 MAX_LINKS = 1000
 
 

@@ -2,9 +2,9 @@
 
 A trajectory is "diverged" when |phi| or |psi| of link 1 reaches 80 deg (section 3); the
 integration stops there (at t = 0 for an initial state already at or past the limit, such as
-phi_i = 90 deg on figure 4's grid). Tolerances: scipy's RK45 (Dormand-Prince 5(4)) with rtol = 1e-6,
-atol = 1e-8 by default (the LQR closed loop's fastest poles are a few hundred 1/s with the
-default weights, so an explicit method is efficient).
+phi_i = 90 deg on figure 4's grid). Tolerances: scipy's RK45 (Dormand-Prince 5(4)) with
+rtol = 1e-6, atol = 1e-8 by default (the LQR closed loop's fastest poles are a few hundred
+1/s with the default weights, so an explicit method is efficient).
 
 Wind: every integrator here flies the model in ``model.wind`` (:mod:`.wind`), evaluated at
 the integrator's time (which starts at 0, or ``t0`` for the fixed-step RK4);
@@ -23,21 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .batch import compiled_control, simulate_batch
 from .blas import one_blas_thread
 from .errors import ModelInputError
-from .wind import stack_arrays
-
-#: Stability criterion of the paper: diverged if |phi| or |psi| reaches this (deg).
-DIVERGENCE_ANGLE_DEG = 80.0
-#: Default horizon of the paper's simulations, s.
-DEFAULT_HORIZON_S = 15.0
-#: Longest horizon simulate, simulate_batch and heading.simulate_zoh accept, s (the paper's
-#: runs are 15 s; a stable glide of this length is already ~10^7 integrator steps).
-MAX_T_FINAL_S = 1.0e5
-#: Most output samples of one simulate run (t_final / output_dt + 1): memory of x and tau.
-MAX_SAMPLES = 10_000_000
-#: Most numbers in simulate_batch's samples (B x k x state_size float64: 800 MB).
-MAX_SAMPLE_VALUES = 100_000_000
+from .limits import (DEFAULT_HORIZON_S, DIVERGENCE_ANGLE_DEG, check_feedback, check_law,
+                     check_method, check_run, check_samples, sample_times)
 
 
 @dataclass
@@ -72,254 +62,6 @@ def initial_state(model, fixed_point, phi_i_deg=0.0, psi_i_deg=0.0, velocity_dev
 
 #: Choices of :func:`simulate`'s ``integrator``.
 INTEGRATORS = ("auto", "compiled", "scipy")
-#: Choices of ``feedback``: what velocity a controller is given (see the module docstring).
-FEEDBACKS = ("air", "inertial")
-
-
-def _check_method(method, max_step):
-    """solve_ivp's ``method`` (a name of scipy's or an OdeSolver class) and ``max_step`` (> 0,
-    inf allowed)."""
-    from scipy.integrate import OdeSolver
-    from scipy.integrate._ivp.ivp import METHODS
-
-    if not (isinstance(method, str) and method in METHODS) and not (
-            isinstance(method, type) and issubclass(method, OdeSolver)):
-        raise ModelInputError(f"method must be one of {tuple(METHODS)} or an OdeSolver class, "
-                              f"got {method!r}"[:200])
-    try:
-        ok = not isinstance(max_step, (bool, np.bool_, str)) and bool(max_step > 0) \
-            and not np.isnan(max_step)
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise ModelInputError(f"max_step must be a positive number (s) or inf, got "
-                              f"{max_step!r}"[:160])
-
-
-def _check_feedback(feedback):
-    if not isinstance(feedback, str) or feedback not in FEEDBACKS:
-        raise ModelInputError(f"feedback must be one of {FEEDBACKS}, got {feedback!r}")
-
-
-def _sample_times(t_final, output_dt):
-    t_eval = np.arange(0.0, t_final, output_dt)
-    return np.append(t_eval, t_final) if t_eval[-1] < t_final else t_eval
-
-
-def _check_run(t_final, output_dt, rtol, atol, divergence_deg):
-    for name, value in (("t_final", t_final), ("output_dt", output_dt), ("rtol", rtol),
-                        ("atol", atol), ("divergence_deg", divergence_deg)):
-        try:
-            ok = not isinstance(value, (bool, np.bool_, str)) and bool(np.isfinite(value)) \
-                and bool(value > 0)
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            shown = repr(value)
-            shown = shown if len(shown) <= 60 else shown[:57] + "..."
-            raise ModelInputError(f"{name} must be a positive number, got {shown}")
-    if t_final > MAX_T_FINAL_S:
-        raise ModelInputError(f"t_final must be at most {MAX_T_FINAL_S:g} s, got {t_final!r}")
-
-
-def _check_samples(t_final, output_dt, per_sample=1, what="output_dt"):
-    """The number of output samples t_final / output_dt (+1) is bounded (before allocating)."""
-    count = float(t_final) / float(output_dt) + 1.0
-    if count > MAX_SAMPLES or count * per_sample > MAX_SAMPLE_VALUES:
-        raise ModelInputError(f"{what}: t_final / output_dt = {count:.3g} samples (x "
-                              f"{per_sample} numbers each), more than the limit of "
-                              f"{MAX_SAMPLES} samples and {MAX_SAMPLE_VALUES} numbers; use a "
-                              "larger output_dt")
-
-
-def _check_law(model, controller, gait, caller):
-    """The model is a ChainModel; controller and gait are callables built for its n."""
-    from .lqr import _check_model
-
-    _check_model(model)
-    for name, law in (("controller", controller), ("gait", gait)):
-        if law is None:
-            continue
-        if not callable(law):
-            raise ModelInputError(f"{caller}: {name} must be callable, got "
-                                  f"{type(law).__name__}")
-        other = getattr(law, "model", None)
-        n = getattr(other, "n", getattr(law, "n_links", None))
-        if isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n != model.n:
-            raise ModelInputError(f"{caller}: the {name} was built for n_links={n}, the model "
-                                  f"has n_links={model.n}")
-
-
-def compiled_control(model, controller=None, gait=None, batch_size=1, amplitude=None,
-                     frequency_hz=None, winds=None, feedback="air"):
-    """The :class:`~snake_glider_sim.model.kernels.Control` that runs ``controller`` or ``gait``
-    inside the compiled integrator, or None if it cannot (any other callable).
-
-    ``amplitude`` (normalised, eq. 6 and appendix) and ``frequency_hz`` may be given per
-    trajectory (arrays of ``batch_size``) to override those of an LQR ``controller``;
-    ``frequency_hz`` also overrides a gait's frequency. ``winds``: one Wind per trajectory
-    (None: ``model.wind`` for all). ``feedback``: "air" or "inertial" (module docstring).
-    """
-    from .kernels import passive_control
-    from .gait import MAX_FREQUENCY_HZ
-    from .lqr import MAX_UNDULATION_AMPLITUDE, MAX_UNDULATION_FREQUENCY_HZ
-
-    limits = {"amplitude": MAX_UNDULATION_AMPLITUDE,
-              "frequency_hz": MAX_FREQUENCY_HZ if gait is not None else
-              MAX_UNDULATION_FREQUENCY_HZ}
-
-    def per_trajectory(value, default, name):
-        try:
-            arr = np.asarray(default if value is None else value, dtype=float)
-        except (TypeError, ValueError):
-            raise ModelInputError(f"{name} must be a number or an array of numbers") from None
-        if arr.ndim == 0:
-            arr = np.full(batch_size, float(arr))
-        elif arr.shape != (batch_size,):
-            raise ModelInputError(f"{name} must be a number or have one entry per initial "
-                                  f"state ({batch_size}), got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-            raise ModelInputError(f"{name} must be finite and >= 0, got {arr[~(arr >= 0)][:3]}")
-        if np.any(arr > limits[name]):
-            raise ModelInputError(f"{name} must be at most {limits[name]:g}, got "
-                                  f"{arr[arr > limits[name]][:3]}")
-        return np.ascontiguousarray(arr)
-
-    _check_feedback(feedback)
-    if winds is None:
-        wind = None if model.wind.is_still else np.tile(model.wind._array, (batch_size, 1))
-    else:
-        wind = stack_arrays(winds, batch_size)
-        if not np.any(wind):
-            wind = None     # still air for all: the compiled specialisation without wind
-    if wind is not None:
-        wind = np.ascontiguousarray(wind, dtype=np.float64)
-    base = passive_control(model.n, batch_size, mode=0 if gait is None else 1)._replace(
-        wind=wind, air_feedback=feedback == "air")
-    # Each law that can run compiled says so by its compiled_form (LQRController,
-    # TravellingWaveGait); any other callable runs from Python.
-    law = gait if gait is not None else controller
-    if law is None:
-        return base
-    compiled_form = getattr(law, "compiled_form", None)
-    n = getattr(law, "n_links", None) if gait is not None else \
-        getattr(getattr(law, "model", None), "n", None)
-    if compiled_form is None or n != model.n:
-        return None
-    if gait is not None:
-        return compiled_form(base, per_trajectory(frequency_hz, law.frequency_hz,
-                                                  "frequency_hz"))
-    a = per_trajectory(amplitude, law.amplitude, "amplitude")
-    f = per_trajectory(frequency_hz, law.frequency_hz, "frequency_hz")
-    return compiled_form(base, a, f)
-
-
-@dataclass
-class BatchResult:
-    """Result of :func:`simulate_batch` (one row per initial state).
-
-    Attributes
-    ----------
-    t : (k,) s, sample times (empty without ``output_dt``).  x : (B, k, state_size) samples
-    (NaN after a trajectory's end).  x_final : (B, state_size) state at the end (at the event
-    for a diverged trajectory).  t_end : (B,) s.  diverged : (B,) bool.
-    divergence_time : (B,) s (NaN where not diverged).  nfev : (B,) right-hand side calls.
-    peak_phi, peak_psi : (B,) rad, largest |phi| and |psi| over the integrator's steps.
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    x_final: np.ndarray
-    t_end: np.ndarray
-    diverged: np.ndarray
-    divergence_time: np.ndarray
-    nfev: np.ndarray
-    peak_phi: np.ndarray
-    peak_psi: np.ndarray
-
-
-@one_blas_thread
-def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *,
-                   amplitude=None, frequency_hz=None, rtol=1e-6, atol=1e-8, output_dt=None,
-                   divergence_deg=DIVERGENCE_ANGLE_DEG, stop_on_divergence=True, winds=None,
-                   feedback="air"):
-    """Integrate many trajectories at once with the compiled integrator, on all cores.
-
-    The same Dormand-Prince 5(4) steps as :func:`simulate` (scipy's RK45 algorithm, per
-    trajectory step control), each trajectory stopping at its own divergence event.
-
-    Parameters
-    ----------
-    model : ChainModel
-    x0 : (B, state_size) array_like, initial states.
-    controller : LQRController (equations 5/6) or None (zero torque).
-    gait : TravellingWaveGait (equation 7, prescribed shape) or None.
-    amplitude, frequency_hz : float or (B,) array, optional. Per-trajectory normalised
-        torque-undulation amplitude and frequency (Hz) overriding the controller's (for a gait:
-        its frequency).
-    output_dt : float, s, optional. Sample the trajectories every output_dt (memory: B x k x
-        state_size floats); None keeps only the final states.
-    winds : sequence of Wind (or None for still air), one per initial state, optional.
-        Each trajectory's wind (a gust sweep in one parallel call); None: ``model.wind`` for
-        all.
-    feedback : {"air", "inertial"}
-        The body velocity the controller's law is given: relative to the air (default) or
-        to the ground. Identical in still air.
-    """
-    from .kernels import run_batch
-
-    if controller is not None and gait is not None:
-        raise ModelInputError("simulate_batch: give either a controller or a gait, not both")
-    _check_law(model, controller, gait, "simulate_batch")
-    _check_run(t_final, 1.0 if output_dt is None else output_dt, rtol, atol, divergence_deg)
-    try:
-        X0 = np.array(x0, dtype=float, ndmin=2)
-    except (TypeError, ValueError):
-        raise ModelInputError("initial states must be a numeric (B, state_size) array") from None
-    if X0.ndim != 2 or X0.shape[1] != model.state_size or X0.shape[0] == 0:
-        raise ModelInputError(f"initial states must have shape (B, {model.state_size}) for "
-                              f"n_links={model.n}, got {X0.shape}")
-    if not np.all(np.isfinite(X0)):
-        bad = int(np.flatnonzero(~np.all(np.isfinite(X0), axis=1))[0])
-        raise ModelInputError(f"initial state {bad} contains NaN or infinite values")
-    if output_dt is not None:
-        _check_samples(t_final, output_dt, X0.shape[0] * model.state_size)
-    ctl = compiled_control(model, controller, gait, X0.shape[0], amplitude, frequency_hz,
-                           winds, feedback)
-    if ctl is None:
-        raise ModelInputError("simulate_batch runs LQRController controllers and "
-                              "TravellingWaveGait gaits for this model; use simulate() for "
-                              f"other callables (got {type(controller or gait).__name__})")
-    t_samples = np.zeros(0) if output_dt is None else _sample_times(t_final, output_dt)
-    out = run_batch(model._plant, ctl, X0, t_final, rtol, atol, np.radians(divergence_deg),
-                    stop_on_divergence, t_samples)
-    if not np.all(out["ok"]):
-        bad = int(np.flatnonzero(~out["ok"])[0])
-        raise ModelInputError(f"integration failed for initial state {bad} at t = "
-                              f"{out['t_end'][bad]:.6g} s (step size too small or non-finite "
-                              "state)")
-    x = out["samples"]
-    for b, k in enumerate(out["n_written"]):
-        x[b, k:] = np.nan
-    if gait is not None and t_samples.size:
-        _overwrite_shape(model, gait, t_samples, x, frequency_hz)
-    t_div = np.where(out["diverged"], out["t_div"], np.nan)
-    return BatchResult(t=t_samples, x=x, x_final=out["x_final"], t_end=out["t_end"],
-                       diverged=out["diverged"], divergence_time=t_div, nfev=out["nfev"],
-                       peak_phi=out["peaks"][:, 0], peak_psi=out["peaks"][:, 1])
-
-
-def _overwrite_shape(model, gait, t, x, frequency_hz):
-    """Shape entries of prescribed-shape samples set to the gait's exact values."""
-    s = model.slices
-    for b in range(x.shape[0]):
-        g = gait
-        if frequency_hz is not None:
-            f = float(np.broadcast_to(frequency_hz, (x.shape[0],))[b])
-            g = type(gait)(gait.n_links, f, gait.amplitude_rad, gait.link1_in_wave)
-        for i, ti in enumerate(t):
-            if np.isfinite(x[b, i, 0]):
-                x[b, i, s["theta"]], x[b, i, s["theta_dot"]], _ = g(ti)
 
 
 @one_blas_thread
@@ -356,11 +98,11 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
     if not isinstance(integrator, str) or integrator not in INTEGRATORS:
         raise ModelInputError(f"integrator must be one of {INTEGRATORS}, got "
                               f"{integrator!r}"[:160])
-    _check_law(model, controller, gait, "simulate")
-    _check_run(t_final, output_dt, rtol, atol, divergence_deg)
-    _check_samples(t_final, output_dt, model.state_size)
-    _check_feedback(feedback)
-    _check_method(method, max_step)
+    check_law(model, controller, gait, "simulate")
+    check_run(t_final, output_dt, rtol, atol, divergence_deg)
+    check_samples(t_final, output_dt, model.state_size)
+    check_feedback(feedback)
+    check_method(method, max_step)
     x0 = model.check_state(x0, "initial state").copy()
     s = model.slices
     wind = None if model.wind.is_still else model.wind
@@ -413,7 +155,7 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
         ev.terminal = stop_on_divergence
         ev.direction = -1
 
-    t_eval = _sample_times(t_final, output_dt)
+    t_eval = sample_times(t_final, output_dt)
     sol = solve_ivp(rhs, (0.0, t_final), x0, method=method, rtol=rtol, atol=atol,
                     max_step=max_step, t_eval=t_eval, events=(roll_event, pitch_event),
                     dense_output=False)

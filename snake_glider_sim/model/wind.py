@@ -7,7 +7,7 @@ the wind: the aerodynamics of every strip use the strip velocity relative to the
 ``U - C w(t)`` (body components, ``C`` the direction-cosine matrix of link 1).
 
 A wind is given to :class:`~snake_glider_sim.model.chain.ChainModel` (``wind=``) or per
-trajectory to :func:`~snake_glider_sim.model.simulate.simulate_batch` (``winds=``); the
+trajectory to :func:`~snake_glider_sim.model.batch.simulate_batch` (``winds=``); the
 compiled kernels take the flat encoding :meth:`Wind.to_array`.
 
 Not here (yet): continuous (Dryden-type) turbulence.
