@@ -86,7 +86,7 @@ def test_state_space_is_the_linearisation_as_python_controls_system(n):
     import control
 
     from snake_glider_sim.model import state_space
-    from snake_glider_sim.model.lqr import reduced_state_names
+    from snake_glider_sim.model.linearization import reduced_state_names
 
     model = ChainModel(n)
     c = lqr_controller(model)

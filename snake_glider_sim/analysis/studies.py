@@ -14,7 +14,7 @@ import numpy as np
 
 from ..model import (ChainModel, TravellingWaveGait, initial_state, lqr_controller, simulate,
                      torque_undulation_controller)
-from ..model.lqr import linearize
+from ..model.linearization import linearize
 from ..model.lqr import default_weights
 from ..model.limits import DIVERGENCE_ANGLE_DEG
 from ..model.simulate import passive_initial_state

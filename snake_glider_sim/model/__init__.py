@@ -31,10 +31,11 @@ from .fixed_point import (DEFAULT_FAMILY_MEMBER, FixedPoint, family_member, find
 from .frames import velocity_aligned_angles
 from .gait import TravellingWaveGait
 from .limits import DIVERGENCE_ANGLE_DEG
-from .lqr import (LQRController, control_effort, default_weights, linearize, lqr_controller,
-                  select_fixed_point, state_space, torque_undulation_controller,
-                  undulation_alpha)
+from .linearization import linearize, state_space
+from .lqr import (LQRController, control_effort, default_weights, lqr_controller,
+                  torque_undulation_controller, undulation_alpha)
 from .parameters import Parameters
+from .selection import select_fixed_point
 from .simulate import Trajectory, initial_state, simulate
 from .state import StateFields
 from .telemetry import Telemetry

@@ -50,6 +50,12 @@ class CoefficientTable:
         Drag coefficient of the extension at +90 and -90 deg (flat plate-like fall).
     source : str
         Where the numbers come from (shown in reports).
+
+    Raises
+    ------
+    ModelInputError
+        The columns differ in length or have fewer than 2 rows, a value is not finite, the
+        angles are not strictly increasing within -90..90 deg, or a drag coefficient is < 0.
     """
 
     aoa_deg: np.ndarray
@@ -116,12 +122,34 @@ class CoefficientTable:
 
     # ------------------------------------------------------------------ evaluation
     def coefficients_rad(self, alpha_rad):
-        """(CL, CD) at angle(s) of attack in radians, -pi/2..pi/2 (clipped beyond)."""
+        """Lift and drag coefficients at angles of attack in radians.
+
+        Parameters
+        ----------
+        alpha_rad : float or array_like
+            Angle(s) of attack, rad, -pi/2..pi/2 (clipped beyond).
+
+        Returns
+        -------
+        cl, cd : float or ndarray
+            Lift and drag coefficients (dimensionless), the shape of ``alpha_rad``.
+        """
         return (np.interp(alpha_rad, self._grid_rad, self._cl_grid),
                 np.interp(alpha_rad, self._grid_rad, self._cd_grid))
 
     def coefficients_deg(self, alpha_deg):
-        """(CL, CD) at angle(s) of attack in degrees."""
+        """Lift and drag coefficients at angles of attack in degrees.
+
+        Parameters
+        ----------
+        alpha_deg : float or array_like
+            Angle(s) of attack, deg, -90..90 (clipped beyond).
+
+        Returns
+        -------
+        cl, cd : float or ndarray
+            Lift and drag coefficients (dimensionless), the shape of ``alpha_deg``.
+        """
         return self.coefficients_rad(np.deg2rad(alpha_deg))
 
     @property
@@ -138,7 +166,27 @@ class CoefficientTable:
         """Read a CSV with columns ``aoa_deg, cl, cd`` (``#`` comment lines allowed).
 
         Errors name the file and the problem, never the file's content: the path may be
-        anybody's file (a parameter set over the network), so its lines are not echoed."""
+        anybody's file (a parameter set over the network), so its lines are not echoed.
+
+        Parameters
+        ----------
+        path : str
+            The CSV file (angle of attack in deg, dimensionless coefficients).
+        **kwargs
+            ``cd_at_90``, ``cd_at_minus_90``, ``source`` of the table (``source`` defaults
+            to the file's name).
+
+        Returns
+        -------
+        CoefficientTable
+
+        Raises
+        ------
+        ModelInputError
+            The file is missing, too large (> MAX_FILE_BYTES), not UTF-8 text, unreadable,
+            has no header naming the columns or no data rows, a row is not three numbers, or
+            the table fails the checks of the constructor.
+        """
         if not os.path.isfile(path):
             raise ModelInputError(f"coefficient table: file not found (or not a regular "
                                   f"file): {path}")
@@ -181,6 +229,16 @@ class CoefficientTable:
 
     @classmethod
     def default(cls):
-        """Holden et al. 2014, Re = 13000, with the default extension."""
+        """The table of Holden et al. 2014, Re = 13000, with the default extension.
+
+        Returns
+        -------
+        CoefficientTable
+
+        Raises
+        ------
+        ModelInputError
+            The packaged data file is missing or damaged.
+        """
         return cls.from_csv(DEFAULT_TABLE_PATH,
                             source="Holden et al. 2014 J Exp Biol 217:382, Re = 13000")

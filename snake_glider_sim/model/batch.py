@@ -124,11 +124,21 @@ class BatchResult:
 
     Attributes
     ----------
-    t : (k,) s, sample times (empty without ``output_dt``).  x : (B, k, state_size) samples
-    (NaN after a trajectory's end).  x_final : (B, state_size) state at the end (at the event
-    for a diverged trajectory).  t_end : (B,) s.  diverged : (B,) bool.
-    divergence_time : (B,) s (NaN where not diverged).  nfev : (B,) right-hand side calls.
-    peak_phi, peak_psi : (B,) rad, largest |phi| and |psi| over the integrator's steps.
+    t : (k,) ndarray
+        Sample times, s (empty without ``output_dt``).
+    x : (B, k, state_size) ndarray
+        Samples (NaN after a trajectory's end).
+    x_final : (B, state_size) ndarray
+        State at the end (at the event for a diverged trajectory).
+    t_end : (B,) ndarray
+        End time of each trajectory, s.
+    diverged : (B,) ndarray of bool
+    divergence_time : (B,) ndarray
+        s (NaN where not diverged).
+    nfev : (B,) ndarray
+        Right-hand side calls.
+    peak_phi, peak_psi : (B,) ndarray
+        Largest |phi| and |psi| over the integrator's steps, rad.
     """
 
     t: np.ndarray
@@ -155,20 +165,43 @@ def simulate_batch(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=N
     Parameters
     ----------
     model : ChainModel
-    x0 : (B, state_size) array_like, initial states.
-    controller : LQRController (equations 5/6) or None (zero torque).
-    gait : TravellingWaveGait (equation 7, prescribed shape) or None.
-    amplitude, frequency_hz : float or (B,) array, optional. Per-trajectory normalised
-        torque-undulation amplitude and frequency (Hz) overriding the controller's (for a gait:
-        its frequency).
-    output_dt : float, s, optional. Sample the trajectories every output_dt (memory: B x k x
-        state_size floats); None keeps only the final states.
+    x0 : (B, state_size) array_like
+        Initial states.
+    t_final : float
+        Horizon, s.
+    controller : LQRController, optional
+        Equations 5/6 (any law with a ``compiled_form``); None: zero torque.
+    gait : TravellingWaveGait, optional
+        Equation 7, prescribed shape.
+    amplitude, frequency_hz : float or (B,) array_like, optional
+        Per-trajectory normalised torque-undulation amplitude and frequency (Hz) overriding
+        the controller's (for a gait: its frequency).
+    rtol, atol : float
+        Tolerances of the Dormand-Prince step control.
+    output_dt : float, optional
+        Sample the trajectories every output_dt s (memory: B x k x state_size floats); None
+        keeps only the final states.
+    divergence_deg : float
+        Event threshold on |phi| and |psi|, deg.
+    stop_on_divergence : bool
+        End each trajectory at its event.
     winds : sequence of Wind (or None for still air), one per initial state, optional.
         Each trajectory's wind (a gust sweep in one parallel call); None: ``model.wind`` for
         all.
     feedback : {"air", "inertial"}
         The body velocity the controller's law is given: relative to the air (default) or
         to the ground. Identical in still air.
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    ModelInputError
+        Both a controller and a gait, a law without a compiled form or built for another n,
+        bad states, horizon, tolerances, per-trajectory values or winds, too many samples,
+        or a failed integration.
     """
     from .kernels import run_batch
 

@@ -22,11 +22,11 @@ family is parametrised here by
   with ``delta = atan2(v_x, v_y)``).
 
 :func:`find_fixed_points` searches the general equations from many starting guesses (it
-finds members of this family and whatever else exists); :func:`~.lqr.select_fixed_point` applies
-the paper's rule ("the one having the farthest dominant pole from the origin") over a grid of
-family members. The member used by default for each n is stored in
-``DEFAULT_FAMILY_MEMBER`` (see docs/model.md, "Fixed point", for how it was chosen) and is a parameter
-of :meth:`ChainModel.fixed_point`.
+finds members of this family and whatever else exists); :func:`~.selection.select_fixed_point`
+applies the paper's rule ("the one having the farthest dominant pole from the origin") over a
+grid of family members. The member used by default for each n is stored in
+``DEFAULT_FAMILY_MEMBER`` (see docs/model.md, "Fixed point", for how it was chosen) and is a
+parameter of :meth:`ChainModel.fixed_point`.
 """
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ from .errors import ModelInputError
 #: Spurious roots: angles of attack above this (from the table extension) are rejected.
 MAX_FIXED_POINT_AOA_DEG = 60.0
 
-#: Default family member per n: (sweep_deg, pattern). Chosen by lqr.select_fixed_point on the
+#: Default family member per n: (sweep_deg, pattern). Chosen by selection.select_fixed_point on the
 #: grid SELECTION_SWEEPS_DEG x all non-folding patterns, default LQR weights and
 #: rule='closed_loop' (test/test_fixed_point.py re-runs that selection). Other n: default_member.
 DEFAULT_FAMILY_MEMBER = {
@@ -68,8 +68,9 @@ class FixedPoint:
         Max |f1| of the whole-body equations at the solution (N or N m).
     family : tuple or None
         (sweep_deg, pattern) if the point is a member of the equal-angle family.
-    open_loop_poles : ndarray or None
-        Eigenvalues of A (filled by :func:`~.lqr.select_fixed_point` / on request).
+    open_loop_poles, closed_loop_poles : ndarray or None
+        Eigenvalues of A and of A - B K, 1/s (filled by :func:`~.selection.select_fixed_point` /
+        on request).
     all_solutions : list
         Other solutions found alongside (from :func:`find_fixed_points`), if any.
     """
@@ -86,20 +87,40 @@ class FixedPoint:
 
     @property
     def velocity(self):
+        """Head velocity v at the fixed point, body frame, m/s (a view of ``state``)."""
         return self.state[6:9]
 
     @property
     def omega(self):
+        """Angular velocity of link 1, body frame, rad/s (a view of ``state``)."""
         return self.state[9:12]
 
     @property
     def theta(self):
+        """Shape angles theta_2..theta_n, rad (a view of ``state``)."""
         n_j = (self.state.size - 12) // 2
         return self.state[12:12 + n_j]
 
 
 def glide_angle_of_attack(table):
-    """alpha* (rad) with tan(alpha) = CD/CL, in the measured range 0..60 deg (flat glide)."""
+    """The glide angle of attack of a flat chord: tan(alpha) = CD/CL (section 2.3).
+
+    Parameters
+    ----------
+    table : CoefficientTable
+        The airfoil's coefficients.
+
+    Returns
+    -------
+    float
+        alpha*, rad: the lowest root with positive lift in 0..60 deg (27.4 deg for the
+        default table).
+
+    Raises
+    ------
+    ModelInputError
+        The table admits no steady glide (no root, or none with positive lift).
+    """
     def g(a):
         cl, cd = table.coefficients_rad(a)
         return cl * np.sin(a) - cd * np.cos(a)  # zero in-plane force of a level chord
@@ -126,7 +147,28 @@ def _check_pattern(pattern, n):
 
 @one_blas_thread
 def family_member(model, sweep_deg, pattern):
-    """The equal-angle fixed point with the given sweep and pattern (exact construction)."""
+    """The equal-angle fixed point with the given sweep and pattern (exact construction,
+    equations 4a and 4b): every link at the glide angle of attack.
+
+    Parameters
+    ----------
+    model : ChainModel
+        With aerodynamics.
+    sweep_deg : float
+        Sweep of every link, deg, in (-89, 89).
+    pattern : str
+        Direction of links 2..n relative to link 1, one letter each from "ABab".
+
+    Returns
+    -------
+    FixedPoint
+        With ``family = (sweep_deg, pattern)``.
+
+    Raises
+    ------
+    ModelInputError
+        A bad pattern or sweep, or a model without aerodynamics.
+    """
     n = model.n
     _check_pattern(pattern, n)
     if not (-89.0 < sweep_deg < 89.0):
@@ -184,10 +226,29 @@ def _unknowns(model):
 
 @one_blas_thread
 def find_fixed_points(model, n_starts=60, seed=0, tol=1e-9):
-    """Solve the fixed-point equations from ``n_starts`` random starting guesses.
+    """Solve the fixed-point equations (4a, 4b) from random starting guesses.
 
-    Returns the distinct solutions (FixedPoint list) with all link angles of attack in
-    (0, 60] deg; spurious roots (alpha > 60 deg: table extension; flat fall) are rejected.
+    Parameters
+    ----------
+    model : ChainModel
+        With aerodynamics.
+    n_starts : int
+        Number of starting guesses (Levenberg-Marquardt from each).
+    seed : int
+        Seed of the guesses.
+    tol : float
+        Largest residual of the whole-body equations accepted, N or N m.
+
+    Returns
+    -------
+    list of FixedPoint
+        The distinct solutions with all link angles of attack in (0, 60] deg; spurious
+        roots (alpha > 60 deg: table extension; flat fall) are rejected.
+
+    Raises
+    ------
+    ModelInputError
+        The model has no aerodynamics or its table admits no glide.
     """
     rng = np.random.default_rng(seed)
     idx = _unknowns(model)

@@ -36,6 +36,13 @@ class TravellingWaveGait:
     amplitude_rad : float
         A, rad (pi/2 in the paper), 0..MAX_AMPLITUDE_RAD (pi).
     link1_in_wave : bool
+        Link 1 takes part in the wave (see above); default False, the literal reading.
+
+    Raises
+    ------
+    ModelInputError
+        ``n_links``, ``frequency_hz`` or ``amplitude_rad`` out of range, or
+        ``link1_in_wave`` not a bool.
     """
 
     def __init__(self, n_links, frequency_hz=1.6, amplitude_rad=np.pi / 2,
@@ -59,13 +66,39 @@ class TravellingWaveGait:
         self._phase = 2.0 * np.pi * np.arange(1, self.n_links + 1) / self.n_links
 
     def compiled_form(self, base, frequency_hz):
-        """This gait inside the compiled integrator: ``base`` (a kernels ``Control`` in mode
-        1) with the wave of equation (7), one frequency per trajectory (array, Hz)."""
+        """This gait inside the compiled integrator (the law's own compiled form).
+
+        Parameters
+        ----------
+        base : kernels.Control
+            The compiled integrator's law in mode 1 (prescribed shape), as
+            :func:`~snake_glider_sim.model.batch.compiled_control` builds it.
+        frequency_hz : (B,) ndarray
+            Undulation frequency of each trajectory, Hz.
+
+        Returns
+        -------
+        kernels.Control
+            ``base`` with the wave of equation (7).
+        """
         return base._replace(omega=2.0 * np.pi * frequency_hz, wave_A=float(self.amplitude_rad),
                              wave_phase=np.ascontiguousarray(self._phase, dtype=float),
                              wave_link1=bool(self.link1_in_wave))
 
     def __call__(self, t):
+        """The prescribed shape at a time, equations (7) and (9).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        theta, theta_dot, theta_ddot : (n-1,) ndarray
+            Shape angles theta_2..theta_n (rad) and their first two time derivatives
+            (rad/s, rad/s^2).
+        """
         A, w = self.amplitude_rad, 2.0 * np.pi * self.frequency_hz
         arg = self._phase - w * t
         pos, vel, acc = A * np.cos(arg), A * w * np.sin(arg), -A * w * w * np.cos(arg)

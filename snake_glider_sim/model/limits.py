@@ -106,3 +106,19 @@ def check_model(model, what="model"):
 
     if not isinstance(model, ChainModel):
         raise ModelInputError(f"{what} must be a ChainModel, got {type(model).__name__}")
+
+
+def check_fixed_point(model, fixed_point):
+    """A fixed point of this model: ``state`` (state_size) and ``torque`` (n-1), finite."""
+    try:
+        x = np.asarray(fixed_point.state, dtype=float)
+        tau = np.asarray(fixed_point.torque, dtype=float)
+    except (AttributeError, TypeError, ValueError):
+        raise ModelInputError(f"fixed_point must be a FixedPoint (state and torque), got "
+                              f"{type(fixed_point).__name__}") from None
+    if x.shape != (model.state_size,) or tau.shape != (model.n_joints,):
+        raise ModelInputError(f"fixed_point has a state of shape {x.shape} and a torque of "
+                              f"shape {tau.shape}: not a fixed point of this model "
+                              f"(n_links={model.n}: {model.state_size} and {model.n_joints})")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(tau))):
+        raise ModelInputError("fixed_point contains NaN or infinite values")

@@ -1,16 +1,12 @@
-"""Linearisation about a fixed point, LQR (equation 5) and torque undulation (equation 6).
+"""LQR (equation 5) and torque undulation (equation 6) about a fixed point.
 
-The reduced state of the linearisation drops the head position and chi (they appear in no
-equation of motion, section 2.3): ``x_r = (phi, psi, v, omega, theta, dtheta/dt)``, of size
-``8 + 2 (n - 1)``. A and B come from a fourth-order central-difference stencil of the full
-right-hand side (the tests compare them with plain central differences and with the
-nonlinear response).
-
-Default weights (the paper gives none): Bryson's rule, ``Q = diag(1 / x_max^2)``,
-``R = diag(1 / tau_max^2)``, with the expected deviations in :data:`BRYSON_MAX_DEVIATION`
-and ``tau_max`` :data:`BRYSON_MAX_TORQUE`. ``Q = R = I`` puts closed-loop poles near
--1e4 1/s (docs/MODEL_NOTES.md); these keep the fastest pole of the n = 3 and n = 4 loops within a
-few hundred 1/s, so an explicit Dormand-Prince integrator handles the closed loop.
+The design is on the reduced state of :mod:`.linearization`. Default weights (the paper
+gives none): Bryson's rule, ``Q = diag(1 / x_max^2)``, ``R = diag(1 / tau_max^2)``, with the
+expected deviations in :data:`BRYSON_MAX_DEVIATION` and ``tau_max``
+:data:`BRYSON_MAX_TORQUE`. ``Q = R = I`` puts closed-loop poles near -1e4 1/s
+(docs/MODEL_NOTES.md); these keep the fastest pole of the n = 3 and n = 4 loops within a few
+hundred 1/s, so an explicit Dormand-Prince integrator handles the closed loop.
+The paper's rule for choosing the fixed point is :mod:`.selection`.
 """
 from __future__ import annotations
 
@@ -18,8 +14,8 @@ import numpy as np
 
 from .blas import one_blas_thread
 from .errors import ModelInputError, check_number
-from .fixed_point import dominant_pole, family_member, non_folding_patterns
-from .limits import check_model
+from .limits import check_fixed_point, check_model
+from .linearization import linearize, reduced_state_names
 
 #: Bryson's rule: expected deviation of each reduced-state group (rad, m/s, rad/s).
 BRYSON_MAX_DEVIATION = {
@@ -49,16 +45,30 @@ MAX_UNDULATION_FREQUENCY_HZ = 100.0
 MAX_UNDULATION_EFFORT_NM = 100.0
 
 
-def reduced_state_names(model):
-    """Names of the reduced state entries, in order."""
-    names = ["phi", "psi", "v_x", "v_y", "v_z", "omega_x", "omega_y", "omega_z"]
-    names += [f"theta_{j}" for j in range(2, model.n + 1)]
-    names += [f"theta_dot_{j}" for j in range(2, model.n + 1)]
-    return names
-
-
 def default_weights(model, max_deviation=None, max_torque=BRYSON_MAX_TORQUE):
-    """Bryson's-rule Q and R for the reduced state of ``model``."""
+    """Bryson's-rule weights of the LQR: ``Q = diag(1 / x_max^2)``, ``R = I / tau_max^2``.
+
+    Parameters
+    ----------
+    model : ChainModel
+    max_deviation : dict, optional
+        Expected deviation per group, overriding :data:`BRYSON_MAX_DEVIATION` ("euler",
+        "theta": rad; "velocity": m/s; "omega", "theta_dot": rad/s).
+    max_torque : float
+        Acceptable joint torque tau_max, N m.
+
+    Returns
+    -------
+    Q : (nr, nr) ndarray
+        Weight of the reduced state (:func:`reduced_state_names`), in 1 / its units^2.
+    R : (n-1, n-1) ndarray
+        Weight of the joint torques, 1/(N m)^2.
+
+    Raises
+    ------
+    ModelInputError
+        ``max_deviation`` names an unknown group.
+    """
     dev = dict(BRYSON_MAX_DEVIATION)
     if max_deviation:
         unknown = set(max_deviation) - set(dev)
@@ -72,83 +82,34 @@ def default_weights(model, max_deviation=None, max_torque=BRYSON_MAX_TORQUE):
     return np.diag(1.0 / xmax ** 2), np.eye(nj) / max_torque ** 2
 
 
-@one_blas_thread
-def linearize(model, fixed_point, rel_step=1e-6):
-    """A, B of the reduced state about ``fixed_point`` (fourth-order central differences).
+class LQRController:
+    """tau = tau_e - K (x_r - x_r,e) [+ alpha_u h sin(2 pi f t)]: equations (5) and (6).
 
-    Returns
-    -------
-    A : (nr, nr) ndarray, B : (nr, n-1) ndarray
-    """
-    x_e = np.asarray(fixed_point.state, dtype=float)
-    tau_e = np.asarray(fixed_point.torque, dtype=float)
-    idx = model.reduced_indices
-
-    def rhs_x(dxr):
-        x = x_e.copy()
-        x[idx] += dxr
-        return model._derivatives(x, tau_e)[idx]
-
-    def rhs_u(du):
-        return model._derivatives(x_e, tau_e + du)[idx]
-
-    def jac(fun, n_in, scale):
-        J = np.empty((idx.size, n_in))
-        for k in range(n_in):
-            h = rel_step * scale[k]
-            d = np.zeros(n_in)
-            d[k] = h
-            J[:, k] = (-fun(2 * d) + 8 * fun(d) - 8 * fun(-d) + fun(-2 * d)) / (12 * h)
-        return J
-
-    xscale = np.maximum(np.abs(x_e[idx]), 1.0)
-    uscale = np.full(model.n_joints, 1e-2)
-    return jac(rhs_x, idx.size, xscale), jac(rhs_u, model.n_joints, uscale)
-
-
-def state_space(model, fixed_point=None):
-    """The linearisation as a python-control system, for analysis with the field's tools
-    (``control.lqr``, ``control.step_response``, ``control.poles``, ...).
+    Call as ``controller(t, x) -> tau``; built by :func:`lqr_controller` and
+    :func:`torque_undulation_controller`. Attributes: the parameters, ``closed_loop_poles``
+    (1/s), ``x_e``, ``xr_e``, ``tau_e`` (N m); for torque undulation ``h`` (sum of the columns
+    of K for phi and psi) and ``alpha_u`` (N m per unit of h).
 
     Parameters
     ----------
     model : ChainModel
-    fixed_point : FixedPoint, optional
-        The equilibrium linearised about (default ``model.fixed_point()``).
-
-    Returns
-    -------
-    control.StateSpace
-        ``dx_r/dt = A x_r + B u`` with A, B of :func:`linearize` (reduced state x_r, in the
-        units of :func:`reduced_state_names`: rad, m/s, rad/s; inputs the joint torque
-        deviations tau_2..tau_n from the fixed point's, N m), the whole reduced state as
-        output (C = I, D = 0); states, inputs and outputs named.
+    fixed_point : FixedPoint
+        The equilibrium stabilised.
+    K : (n-1, nr) ndarray
+        The gain, N m per unit of the reduced state.
+    A, B, Q, R : ndarray
+        The linearisation (:func:`linearize`) and the weights it was designed with.
+    amplitude : float
+        Normalised torque-undulation amplitude (1 = ``max_effort``), 0 for LQR alone.
+    frequency_hz : float
+        Undulation frequency Omega_u / 2 pi, Hz.
+    max_effort : float
+        Control effort of amplitude 1 (RMS joint torque, eq. A.3), N m.
 
     Raises
     ------
     ModelInputError
-        ``model`` is not a ChainModel or ``fixed_point`` not one of its fixed points.
-    """
-    import control  # (here, not at the top: the nodes and the studies never need it)
-
-    check_model(model)
-    if fixed_point is None:
-        fixed_point = model.fixed_point()
-    _check_fixed_point(model, fixed_point)
-    A, B = linearize(model, fixed_point)
-    names = reduced_state_names(model)
-    return control.ss(A, B, np.eye(A.shape[0]), np.zeros(B.shape), states=names,
-                      inputs=[f"tau_{j}" for j in range(2, model.n + 1)], outputs=names,
-                      name=f"n_chain_{model.n}_linearised")
-
-
-class LQRController:
-    """tau = tau_e - K (x_r - x_r,e) [+ alpha_u h sin(2 pi f t)]: equations (5) and (6).
-
-    Call as ``controller(t, x) -> tau``. Attributes: ``K``, ``A``, ``B``, ``Q``, ``R``,
-    ``closed_loop_poles``, ``fixed_point``; for torque undulation also ``h`` (sum of the
-    columns of K for phi and psi), ``amplitude`` (normalised, 0..1), ``alpha_u`` (N m per unit
-    of h), ``frequency_hz``.
+        ``amplitude`` out of 0..MAX_UNDULATION_AMPLITUDE, or h = 0 with a non-zero amplitude.
     """
 
     @one_blas_thread
@@ -169,23 +130,76 @@ class LQRController:
         self.alpha_u = undulation_alpha(self.h, self.amplitude, model.n, self.max_effort)
 
     def feedback(self, x):
-        """LQR part tau_e - K (x_r - x_r,e) (equation 5)."""
+        """The LQR part of the law, equation (5).
+
+        Parameters
+        ----------
+        x : (state_size,) array_like
+            The state (not checked).
+
+        Returns
+        -------
+        ndarray, (n-1,)
+            tau_e - K (x_r - x_r,e), N m.
+        """
         xr = np.asarray(x, dtype=float)[self.model.reduced_indices]
         return self.tau_e - self.K @ (xr - self.xr_e)
 
     def periodic(self, t):
-        """The torque-undulation term alpha_u h sin(Omega_u t) (equation 6)."""
+        """The torque-undulation term of the law, equation (6).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        ndarray, (n-1,)
+            alpha_u h sin(Omega_u t), N m (zeros without undulation).
+        """
         if self.alpha_u == 0.0:
             return np.zeros_like(self.tau_e)
         return self.alpha_u * self.h * np.sin(2.0 * np.pi * self.frequency_hz * t)
 
     def __call__(self, t, x):
+        """The joint torques of the law, equations (5) and (6).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : (state_size,) array_like
+            The state (relative to the air where the caller feeds back so).
+
+        Returns
+        -------
+        ndarray, (n-1,)
+            Joint torques, N m.
+        """
         return self.feedback(x) + self.periodic(t)
 
     def compiled_form(self, base, amplitude, frequency_hz):
-        """This law inside the compiled integrator: ``base`` (a kernels ``Control`` in mode 0)
-        with its gain, fixed point and undulation, equations (5) and (6), one row per
-        trajectory of the normalised ``amplitude`` and ``frequency_hz`` (arrays, Hz)."""
+        """This law inside the compiled integrator (the law's own compiled form).
+
+        Parameters
+        ----------
+        base : kernels.Control
+            The compiled integrator's law in mode 0 (torque), as
+            :func:`~snake_glider_sim.model.batch.compiled_control` builds it.
+        amplitude, frequency_hz : (B,) ndarray
+            Normalised undulation amplitude and frequency (Hz) of each trajectory.
+
+        Returns
+        -------
+        kernels.Control
+            ``base`` with the gain, fixed point and undulation of equations (5) and (6).
+
+        Raises
+        ------
+        ModelInputError
+            An amplitude out of range (:func:`undulation_alpha`).
+        """
         alpha = np.array([undulation_alpha(self.h, ai, self.model.n, self.max_effort)
                           for ai in amplitude])
         return base._replace(K=np.ascontiguousarray(self.K, dtype=float),
@@ -196,7 +210,20 @@ class LQRController:
 
 
 def control_effort(torque_amplitudes, n_links):
-    """RMS joint-torque amplitude of equation (A.3): sqrt(sum_j tau_j^2 / n), N m."""
+    """Control effort of equation (A.3), the RMS joint-torque amplitude.
+
+    Parameters
+    ----------
+    torque_amplitudes : (n-1,) array_like
+        Amplitude of each joint torque, N m.
+    n_links : int
+        n (the paper divides by the number of links).
+
+    Returns
+    -------
+    float
+        sqrt(sum_j tau_j^2 / n), N m.
+    """
     tau = np.asarray(torque_amplitudes, dtype=float)
     return float(np.sqrt(np.sum(tau ** 2) / n_links))
 
@@ -212,10 +239,32 @@ def _check_amplitude(amplitude):
 
 
 def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
-    """alpha_u for a normalised amplitude (appendix): effort(alpha_u h) = amplitude * max_effort.
+    """alpha_u of a normalised amplitude (appendix): effort(alpha_u h) = amplitude *
+    max_effort.
 
     The normalisation makes a given ``amplitude`` cost the same control effort for any n, so
     n = 3 and n = 4 can be compared (figure 4).
+
+    Parameters
+    ----------
+    h : (n-1,) array_like
+        Undulation direction (sum of K's phi and psi columns), N m per rad.
+    amplitude : float
+        Normalised amplitude, 0..MAX_UNDULATION_AMPLITUDE.
+    n_links : int
+        n.
+    max_effort : float
+        Effort of amplitude 1, N m.
+
+    Returns
+    -------
+    float
+        alpha_u (0 for a zero amplitude), rad.
+
+    Raises
+    ------
+    ModelInputError
+        ``amplitude`` out of range, or h = 0 with a non-zero amplitude.
     """
     _check_amplitude(amplitude)
     if amplitude == 0.0:
@@ -225,22 +274,6 @@ def undulation_alpha(h, amplitude, n_links, max_effort=DEFAULT_MAX_UNDULATION_EF
         raise ModelInputError("torque undulation: h (sum of the phi and psi columns of K) is "
                               "zero, so no amplitude can be normalised")
     return amplitude * max_effort / effort_h
-
-
-def _check_fixed_point(model, fixed_point):
-    """A fixed point of this model: ``state`` (state_size) and ``torque`` (n-1), finite."""
-    try:
-        x = np.asarray(fixed_point.state, dtype=float)
-        tau = np.asarray(fixed_point.torque, dtype=float)
-    except (AttributeError, TypeError, ValueError):
-        raise ModelInputError(f"fixed_point must be a FixedPoint (state and torque), got "
-                              f"{type(fixed_point).__name__}") from None
-    if x.shape != (model.state_size,) or tau.shape != (model.n_joints,):
-        raise ModelInputError(f"fixed_point has a state of shape {x.shape} and a torque of "
-                              f"shape {tau.shape}: not a fixed point of this model "
-                              f"(n_links={model.n}: {model.state_size} and {model.n_joints})")
-    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(tau))):
-        raise ModelInputError("fixed_point contains NaN or infinite values")
 
 
 def _matrix(value, name):
@@ -263,7 +296,7 @@ def _design(model, fixed_point, Q, R):
                               f"and pitch, section 2.3); got n_links={model.n}")
     if fixed_point is None:
         fixed_point = model.fixed_point()
-    _check_fixed_point(model, fixed_point)
+    check_fixed_point(model, fixed_point)
     A, B = linearize(model, fixed_point)
     Qd, Rd = default_weights(model)
     Q = Qd if Q is None else _matrix(Q, "Q")
@@ -295,14 +328,28 @@ def _design(model, fixed_point, Q, R):
 
 
 def lqr_controller(model, fixed_point=None, Q=None, R=None):
-    """LQR stabilisation of a fixed point (equation 5). Returns an :class:`LQRController`.
+    """LQR stabilisation of a fixed point (equation 5).
 
     Parameters
     ----------
-    model : ChainModel with n_links >= 3.
-    fixed_point : FixedPoint, optional (default ``model.fixed_point()``).
+    model : ChainModel
+        n_links >= 3.
+    fixed_point : FixedPoint, optional
+        Default ``model.fixed_point()``.
     Q, R : array_like, optional
         Weights of the reduced state and the joint torques (default: :func:`default_weights`).
+
+    Returns
+    -------
+    LQRController
+        Without undulation.
+
+    Raises
+    ------
+    ModelInputError
+        n_links < 3, a fixed point of another model, Q or R of the wrong shape, not finite,
+        not symmetric or too large, or a failed design (Q not positive semi-definite, R not
+        positive definite).
     """
     fp, K, A, B, Q, R = _design(model, fixed_point, Q, R)
     return LQRController(model, fp, K, A, B, Q, R)
@@ -311,12 +358,28 @@ def lqr_controller(model, fixed_point=None, Q=None, R=None):
 def torque_undulation_controller(model, fixed_point=None, amplitude=0.5,
                                  frequency_hz=DEFAULT_UNDULATION_FREQUENCY_HZ, Q=None, R=None,
                                  max_effort=DEFAULT_MAX_UNDULATION_EFFORT):
-    """LQR plus torque undulation (equation 6).
+    """LQR plus torque undulation (equations 5 and 6).
 
-    ``amplitude`` is normalised (appendix): 1 gives the control effort ``max_effort`` (N m,
-    RMS over joints, equation A.3) for any n; 0..MAX_UNDULATION_AMPLITUDE (100).
-    ``frequency_hz`` is Omega_u / 2 pi, 0..MAX_UNDULATION_FREQUENCY_HZ (100 Hz);
-    ``max_effort`` in (0, 100] N m.
+    Parameters
+    ----------
+    model, fixed_point, Q, R
+        As :func:`lqr_controller`.
+    amplitude : float
+        Normalised (appendix): 1 gives the control effort ``max_effort`` for any n;
+        0..MAX_UNDULATION_AMPLITUDE (100).
+    frequency_hz : float
+        Omega_u / 2 pi, Hz, 0..MAX_UNDULATION_FREQUENCY_HZ (100).
+    max_effort : float
+        RMS joint torque of amplitude 1 (equation A.3), N m, in (0, 100].
+
+    Returns
+    -------
+    LQRController
+
+    Raises
+    ------
+    ModelInputError
+        An argument out of range, or as :func:`lqr_controller`.
     """
     check_number(frequency_hz, "frequency_hz", 0.0, MAX_UNDULATION_FREQUENCY_HZ, "Hz")
     check_number(max_effort, "max_effort", 0.0, MAX_UNDULATION_EFFORT_NM, "N m")
@@ -326,56 +389,3 @@ def torque_undulation_controller(model, fixed_point=None, amplitude=0.5,
     fp, K, A, B, Q, R = _design(model, fixed_point, Q, R)
     return LQRController(model, fp, K, A, B, Q, R, amplitude=amplitude,
                          frequency_hz=frequency_hz, max_effort=max_effort)
-
-
-# ---------------------------------------------------------------- the paper's selection rule
-#: A closed loop whose dominant pole has a real part above this (1/s) is not counted as
-#: asymptotically stable (the family direction leaves a numerically zero pole when the LQR
-#: cannot move it, e.g. for a straight chain).
-NEUTRAL_POLE_TOL = 1e-3
-
-
-#: Default selection grid: the half of the family whose velocity has a backward component
-#: along link 1 (v_x < 0). On the other half (v_x > 0) the rule's pick for n = 3,
-#: (45 deg, 'Ba'), has an LQR basin that misses the paper's figure-3 start (it settles at
-#: phi = -27 deg); see docs/model.md, "Fixed point".
-SELECTION_SWEEPS_DEG = np.arange(-85.0, -4.0, 5.0)
-
-
-@one_blas_thread
-def select_fixed_point(model, sweeps_deg=SELECTION_SWEEPS_DEG, patterns=None,
-                       rule="closed_loop", Q=None, R=None):
-    """Apply the paper's rule over a grid of equal-angle family members.
-
-    Among the members whose LQR closed loop is asymptotically stable, pick the one whose
-    dominant pole is farthest from the origin (section 2.5). ``rule='closed_loop'`` (default)
-    uses the poles of A - B K, i.e. the member with the fastest slowest mode;
-    ``rule='open_loop'`` uses the unstable pole of A (the most unstable member).
-
-    Returns ``(best, table)``: the chosen FixedPoint (with poles filled in) and a list of
-    rows ``(sweep_deg, pattern, open-loop dominant pole, closed-loop dominant pole)``.
-    """
-    if rule not in ("closed_loop", "open_loop"):
-        raise ModelInputError(f"rule must be 'closed_loop' or 'open_loop', got {rule!r}")
-    patterns = non_folding_patterns(model.n) if patterns is None else patterns
-    best, best_score, table = None, -np.inf, []
-    for sweep in sweeps_deg:
-        for pattern in patterns:
-            fp = family_member(model, float(sweep), pattern)
-            try:
-                ctrl = lqr_controller(model, fp, Q=Q, R=R)
-            except (np.linalg.LinAlgError, ValueError, ArithmeticError):
-                continue  # not stabilisable (e.g. a straight chain)
-            ol = np.linalg.eigvals(ctrl.A)
-            cl = ctrl.closed_loop_poles
-            d_ol, d_cl = dominant_pole(ol), dominant_pole(cl)
-            table.append((float(sweep), pattern, d_ol, d_cl))
-            if d_cl.real >= -NEUTRAL_POLE_TOL:
-                continue  # LQR leaves a neutral mode
-            score = abs(d_cl) if rule == "closed_loop" else abs(d_ol)
-            if score > best_score:
-                fp.open_loop_poles, fp.closed_loop_poles = ol, cl
-                best, best_score = fp, score
-    if best is None:
-        raise ModelInputError("no family member on the grid has a stabilisable fixed point")
-    return best, table

@@ -31,10 +31,10 @@ class Parameters:
     chord : float
         Body width (airfoil chord), m. 0.022 m: Socha et al. 2005 morphometrics.
     depth : float
-        Body depth (dorsoventral), m. ~1 cm cross-section depth (docs/MODEL_NOTES.md); used only for
-        the link inertia. Each link is a uniform solid box ``length x chord x depth``, so the
-        inertia about its own span axis is ``m (chord^2 + depth^2) / 12`` (non-zero: the mass
-        matrix of a straight chain is then regular).
+        Body depth (dorsoventral), m. ~1 cm cross-section depth (docs/MODEL_NOTES.md); used
+        only for the link inertia. Each link is a uniform solid box ``length x chord x
+        depth``, so the inertia about its own span axis is ``m (chord^2 + depth^2) / 12``
+        (non-zero: the mass matrix of a straight chain is then regular).
     air_density : float
         kg/m^3. 1.165: air at 30 C, the Socha lab's simulation code.
     kinematic_viscosity : float
@@ -46,6 +46,12 @@ class Parameters:
         have the same velocity, so the fixed point does not depend on it.
     coefficient_table : CoefficientTable
         Lift/drag table (Holden et al. 2014, Re = 13000, linear interpolation, extended).
+
+    Raises
+    ------
+    ModelInputError
+        A physical parameter is not a positive finite number, ``n_strips`` not an integer
+        >= 1, or ``coefficient_table`` not a CoefficientTable.
     """
 
     total_mass: float = 0.0405
@@ -73,12 +79,46 @@ class Parameters:
             raise ModelInputError("parameter coefficient_table must be a CoefficientTable")
 
     def replace(self, **changes):
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed.
+
+        Parameters
+        ----------
+        **changes
+            New values of fields (units as in the class docstring).
+
+        Returns
+        -------
+        Parameters
+            The copy, validated again.
+
+        Raises
+        ------
+        ModelInputError
+            A new value fails the checks of the constructor.
+        TypeError
+            A name is not a field.
+        """
         return dataclasses.replace(self, **changes)
 
     @classmethod
     def from_dict(cls, values):
-        """Build from a mapping of field names (``coefficient_table`` may be a CSV path)."""
+        """Build from a mapping of field names to values.
+
+        Parameters
+        ----------
+        values : dict
+            Field name -> value (SI units); ``coefficient_table`` may be a CSV path
+            (:meth:`CoefficientTable.from_csv`).
+
+        Returns
+        -------
+        Parameters
+
+        Raises
+        ------
+        ModelInputError
+            ``values`` is not a mapping, names an unknown field, or a value fails the checks.
+        """
         if not isinstance(values, dict):
             raise ModelInputError(f"parameters must be a mapping, got {type(values).__name__}")
         known = {f.name for f in dataclasses.fields(cls)}
@@ -93,7 +133,23 @@ class Parameters:
 
     @classmethod
     def from_yaml(cls, path):
-        """Read parameters from a YAML file (a mapping of field names to values)."""
+        """Read parameters from a YAML file.
+
+        Parameters
+        ----------
+        path : str
+            A YAML mapping of field names to values (SI units); a relative
+            ``coefficient_table`` path is taken relative to the file.
+
+        Returns
+        -------
+        Parameters
+
+        Raises
+        ------
+        ModelInputError
+            The file is missing, or its values fail :meth:`from_dict`'s checks.
+        """
         import yaml
 
         if not os.path.isfile(path):

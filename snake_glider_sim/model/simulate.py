@@ -36,9 +36,21 @@ class Trajectory:
 
     Attributes
     ----------
-    t : (k,) s.  x : (k, state_size) one row per time.  tau : (k, n-1) joint torques applied
-    (from the controller; zeros without one; for a gait, the torques that realise it).
-    diverged : bool.  divergence_time : float or None, s.  message : str.  nfev : int.
+    t : (k,) ndarray
+        Sample times, s.
+    x : (k, state_size) ndarray
+        The states, one row per time (inertial velocity).
+    tau : (k, n-1) ndarray
+        Joint torques applied, N m (from the controller; zeros without one; for a gait, the
+        torques that realise it).
+    diverged : bool
+        |phi| or |psi| reached the divergence angle.
+    divergence_time : float or None
+        When, s.
+    message : str
+        The integrator's.
+    nfev : int
+        Right-hand side evaluations.
     """
 
     t: np.ndarray
@@ -51,8 +63,28 @@ class Trajectory:
 
 
 def initial_state(model, fixed_point, phi_i_deg=0.0, psi_i_deg=0.0, velocity_deviation=0.02):
-    """The paper's initial condition: the fixed point with phi = phi_i, psi = psi_i and the
-    velocity scaled by (1 + velocity_deviation) (figure 3: 30 deg, 40 deg and 2%)."""
+    """The paper's initial condition (figure 3: 30 deg, 40 deg and 2 %).
+
+    Parameters
+    ----------
+    model : ChainModel
+    fixed_point : FixedPoint
+        The glide started from.
+    phi_i_deg, psi_i_deg : float
+        Initial roll and pitch of link 1, deg.
+    velocity_deviation : float
+        The fixed point's velocity scaled by (1 + this) (dimensionless).
+
+    Returns
+    -------
+    ndarray, (state_size,)
+        The initial state.
+
+    Raises
+    ------
+    ModelInputError
+        The state is not finite (e.g. a fixed point of another model).
+    """
     x = np.array(fixed_point.state, dtype=float)
     s = model.slices
     x[s["euler"]][:2] = np.radians([phi_i_deg, psi_i_deg])
@@ -74,13 +106,23 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
     Parameters
     ----------
     model : ChainModel
-    x0 : array_like, the initial state.
-    controller : callable ``controller(t, x) -> tau`` (N m), optional. None: zero torque.
-    gait : callable ``gait(t) -> (theta, theta_dot, theta_ddot)``, optional: prescribed shape
+    x0 : (state_size,) array_like
+        The initial state.
+    t_final : float
+        Horizon, s, at most :data:`~.limits.MAX_T_FINAL_S`.
+    controller : callable, optional
+        ``controller(t, x) -> tau`` (N m); None: zero torque.
+    gait : callable, optional
+        ``gait(t) -> (theta, theta_dot, theta_ddot)`` (rad, rad/s, rad/s^2): prescribed shape
         (equations 8 to 10). Exclusive with ``controller``.
-    method, rtol, atol, max_step : passed to ``scipy.integrate.solve_ivp``.
-    output_dt : float, s. Spacing of the returned samples (plus the final time).
-    divergence_deg : float. Event threshold on |phi| and |psi|.
+    method, rtol, atol, max_step
+        Passed to ``scipy.integrate.solve_ivp`` (max_step in s).
+    output_dt : float
+        Spacing of the returned samples (plus the final time), s.
+    divergence_deg : float
+        Event threshold on |phi| and |psi|, deg.
+    stop_on_divergence : bool
+        End the run at the event (else only record it).
     integrator : {"auto", "compiled", "scipy"}
         "compiled" runs scipy's RK45 algorithm in compiled code (:func:`simulate_batch` with
         one trajectory; for an LQRController, a TravellingWaveGait or no controller, with
@@ -91,6 +133,16 @@ def simulate(model, x0, t_final=DEFAULT_HORIZON_S, controller=None, gait=None, *
         The state a controller is given: with the body velocity relative to the air
         (``model.air_relative_state``, default) or the inertial one. The trajectory's x is
         always inertial. The wind is ``model.wind``.
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    ModelInputError
+        Both a controller and a gait, a law built for another n, a bad state, horizon,
+        tolerance, method or choice, too many samples, or a failed integration.
     """
     if controller is not None and gait is not None:
         raise ModelInputError("simulate: give either a controller (torque mode) or a gait "

@@ -89,8 +89,17 @@ class Gust:
     Attributes
     ----------
     start_s, peak_m_s, length_m, encounter_speed_m_s : float
-    direction : (3,) unit vector.
-    duration_s : float, T, s.
+        The arguments, checked (s, m/s, m, m/s).
+    direction : (3,) ndarray
+        Unit vector (read-only), inertial.
+    duration_s : float
+        T, s.
+
+    Raises
+    ------
+    ModelInputError
+        An argument is not a finite number, out of its range, a zero direction, or a gust
+        shorter than :data:`MIN_GUST_DURATION_S`.
     """
 
     def __init__(self, start_s, peak_m_s, length_m, direction=(0.0, 1.0, 0.0),
@@ -136,7 +145,18 @@ class Gust:
         return self.start_s + self.duration_s
 
     def speed(self, t):
-        """Gust speed along ``direction`` at time(s) ``t`` (s), m/s (same shape as t)."""
+        """Gust speed along ``direction``.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s), s.
+
+        Returns
+        -------
+        ndarray
+            Speed, m/s, the shape of ``t`` (zero outside the gust).
+        """
         t = np.asarray(t, dtype=float)
         s = (t - self.start_s) / self.duration_s
         inside = (s >= 0.0) & (s <= 1.0)
@@ -144,7 +164,18 @@ class Gust:
         return np.where(inside, w, 0.0)
 
     def velocity(self, t):
-        """Gust velocity (inertial, m/s): (3,) for a scalar t, (k, 3) for k times."""
+        """Gust velocity, inertial frame.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s), s.
+
+        Returns
+        -------
+        ndarray
+            m/s: (3,) for a scalar ``t``, (k, 3) for k times.
+        """
         return np.multiply.outer(self.speed(t), self.direction)
 
     def _row(self):
@@ -172,6 +203,12 @@ class Wind:
     A Wind is immutable; :meth:`with_gust` returns a new one with a gust added (what a
     simulator does to start a gust during a run). ``None`` wherever a wind is accepted means
     :meth:`still`.
+
+    Raises
+    ------
+    ModelInputError
+        ``steady_m_s`` is not a finite 3-vector within :data:`MAX_SPEED_M_S`, or ``gusts``
+        not a sequence of Gust.
     """
 
     def __init__(self, steady_m_s=(0.0, 0.0, 0.0), gusts=()):
@@ -200,12 +237,35 @@ class Wind:
 
     @classmethod
     def still(cls):
-        """Still air."""
+        """Still air.
+
+        Returns
+        -------
+        Wind
+            Zero steady wind, no gust.
+        """
         return cls()
 
     @staticmethod
     def coerce(wind, name="wind"):
-        """``wind`` as a Wind (None -> still air), or ModelInputError."""
+        """A wind argument as a Wind.
+
+        Parameters
+        ----------
+        wind : Wind or None
+            None means still air.
+        name : str
+            The argument's name in the error message.
+
+        Returns
+        -------
+        Wind
+
+        Raises
+        ------
+        ModelInputError
+            ``wind`` is neither a Wind nor None.
+        """
         if wind is None:
             return Wind.still()
         if not isinstance(wind, Wind):
@@ -223,8 +283,18 @@ class Wind:
         return self._is_steady
 
     def velocity(self, t):
-        """Wind velocity (inertial, m/s) at time(s) ``t`` (s): (3,) for a scalar t, (k, 3)
-        for an array of k times."""
+        """Wind velocity, inertial frame: the steady wind plus the gusts.
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s), s.
+
+        Returns
+        -------
+        ndarray
+            m/s: (3,) for a scalar ``t``, (k, 3) for an array of k times.
+        """
         t = np.asarray(t, dtype=float)
         w = np.broadcast_to(self.steady_m_s, t.shape + (3,)).copy()
         for g in self.gusts:
@@ -232,7 +302,22 @@ class Wind:
         return w
 
     def with_gust(self, gust):
-        """A new Wind with ``gust`` added."""
+        """A new Wind with a gust added.
+
+        Parameters
+        ----------
+        gust : Gust
+            The gust to add.
+
+        Returns
+        -------
+        Wind
+
+        Raises
+        ------
+        ModelInputError
+            ``gust`` is not a Gust.
+        """
         if not isinstance(gust, Gust):
             raise ModelInputError(f"gust must be a Gust, got {type(gust).__name__}")
         return Wind(self.steady_m_s, self.gusts + (gust,))
@@ -241,7 +326,13 @@ class Wind:
         """The flat float64 encoding the compiled kernels take: the steady wind (3 floats)
         then :data:`GUST_FIELDS` = 8 floats per gust (start_s, duration_s, peak_m_s,
         direction x, y, z, length_m, encounter_speed_m_s). Rows of zeros appended after the
-        last gust are inert (zero peak): that is how a batch pads winds to one length."""
+        last gust are inert (zero peak): that is how a batch pads winds to one length.
+
+        Returns
+        -------
+        ndarray
+            A copy of the encoding (m/s, s, m as listed).
+        """
         return self._array.copy()
 
     def __eq__(self, other):
