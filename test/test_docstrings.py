@@ -5,7 +5,7 @@ public method or property of those classes (``__call__`` included) has a docstri
 maintained numpydoc parser (docstring_parser, pinned in requirements.txt) reads with:
 
 * a Parameters section naming each argument of the signature (for a class: its constructor's,
-  in the class docstring, as Parameters or, for a dataclass, Attributes), and no other;
+  in the class docstring, as Parameters or, for a dataclass, Attributes);
 * a Returns (or Yields) section when the code returns a value;
 * a Raises section when it raises for bad input: a ``raise`` in its body, or a call of a
   function or method of the model library that raises (followed through the library's own
