@@ -174,7 +174,7 @@ CASES = {  # name: (controller, n_links, sim seconds, sim params)
 
 def glide_case(name, quick):
     """glide (run_glide: record + controller + sim + glide's monitor), lockstep."""
-    from snake_glider_sim.nodes.glide import run_glide
+    from snake_glider_sim.ros.glide_run import run_glide
 
     controller, n, duration, _ = CASES[name]
     duration = duration / 4 if quick else duration
@@ -313,7 +313,8 @@ def library_case(name):
 
 ECHO = r"""
 import sys
-from snake_glider_sim.nodes import common
+from snake_glider_sim.ros import environment, runtime
+environment.apply_defaults()
 import rclpy
 from rclpy.node import Node
 from snake_glider_msgs.msg import ChainState
@@ -321,13 +322,14 @@ rclpy.init()
 node = Node("echo")
 pub = node.create_publisher(ChainState, "pong", 10)
 node.create_subscription(ChainState, "ping", lambda raw: pub.publish(raw), 10, raw=True)
-common.spin_until_shutdown(node)
+runtime.spin_until_shutdown(node)
 """
 
 
 SINK = r"""
 import sys
-from snake_glider_sim.nodes import common
+from snake_glider_sim.ros import environment, runtime
+environment.apply_defaults()
 import rclpy
 from rclpy.node import Node
 from snake_glider_msgs.msg import ChainState
@@ -335,7 +337,7 @@ rclpy.init()
 node = Node("sink" + sys.argv[1])
 for k in range(int(sys.argv[1]), FANOUT_MAX + 1):  # topic fan_k: sinks 1..k read it
     node.create_subscription(ChainState, f"fan_{k}", lambda raw: None, 1000, raw=True)
-common.spin_until_shutdown(node)
+runtime.spin_until_shutdown(node)
 """
 #: Readers in the fan-out measurement: topic fan_k has k of them (sink processes 1..k).
 FANOUT_MAX = 4
@@ -397,8 +399,9 @@ def round_trip_case(quick, domain=174):
 
     from snake_glider_msgs.msg import ChainState
     from snake_glider_sim.model import ChainModel
-    from snake_glider_sim.nodes import common
+    from snake_glider_sim.ros import cdr, environment
 
+    environment.apply_defaults()
     rclpy.init()
     try:
         node = Node("ping")
@@ -411,7 +414,7 @@ def round_trip_case(quick, domain=174):
         results = {}
         for n in (3, 20):
             m = ChainModel(n)
-            enc = common.StateEncoder(n, m.joint_names)
+            enc = cdr.StateEncoder(n, m.joint_names)
             raw, _, _ = enc.encode(1.0, 0, 1, np.zeros(enc.size))
             t0 = time.monotonic()
             while pub.get_subscription_count() < 1 and time.monotonic() - t0 < 20:
@@ -534,7 +537,7 @@ def main():
               f"{fs:.2f} s" if fs is not None else f"glide {k}: first state not found in the log")
         print("  node ready (first log line), s after glide's start: " + ", ".join(
             f"{name} {t:.2f}" for name, t in sorted(glide[k]["ready"].items(),
-                                                   key=lambda kv: kv[1])))
+                                                    key=lambda kv: kv[1])))
     print(f"load average at the end {load1[0]:.2f} (1 min)")
 
 

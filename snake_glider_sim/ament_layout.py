@@ -35,7 +35,7 @@ EXECUTABLES = {
         "lqr": "snake_glider_control.controllers:lqr_main",
         "torque_undulation": "snake_glider_control.controllers:torque_undulation_main",
         "kinematic_gait": "snake_glider_control.controllers:kinematic_gait_main",
-        "heading": "snake_glider_control.controllers:heading_main",
+        "heading": "snake_glider_control.heading_node:main",
     },
 }
 

@@ -33,7 +33,7 @@ def _ticks_now():
 
 def _processes():
     """{pid: (state, ppid, start tick)} of every process."""
-    from snake_glider_sim.nodes.processes import proc_stat
+    from snake_glider_sim.ros.processes import proc_stat
 
     return {pid: (f[0], int(f[1]), int(f[19])) for pid, f in proc_stat().items()}
 

@@ -54,7 +54,7 @@ def test_bad_environment_sim_one_line_exit_2(var, value, message):
 
 @pytest.mark.parametrize("package, exe", NODES[1:], ids=[e for _, e in NODES[1:]])
 def test_every_node_checks_its_environment_the_same_way(package, exe):
-    """Every node starts through common.run_node: one attack per variable each."""
+    """Every node starts through runtime.run_node: one attack per variable each."""
     for var, value, message in (ATTACKS[0], ATTACKS[6]):
         rc, out = _run(package, exe, var, value)
         _check(rc, out, exe, var, message)

@@ -35,7 +35,7 @@ def lib():
 
 
 def _zoh(m, x, t, c, **kw):
-    from snake_glider_sim.model.heading import simulate_zoh
+    from snake_glider_sim.model.zoh import simulate_zoh
 
     return simulate_zoh(m, x, t, c, **kw)
 
@@ -383,7 +383,7 @@ def _stamped(sec):
 
 
 def _x(model, msg):
-    from snake_glider_sim.nodes.common import state_from_msg
+    from snake_glider_sim.ros.cdr import state_from_msg
 
     return state_from_msg(model, msg)
 

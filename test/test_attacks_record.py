@@ -13,7 +13,7 @@ on its own.
   and exits 1 with one error line. (Before: no footer, no metadata.yaml, no lost count.)
 * EIO: no real failing device here, so a real recorder process runs with ``os.pwrite``
   failing once with EIO after a partial write (a wrapper script patches it before
-  record.main()); and the writing layer (record.McapFile) alone, with the same faults.
+  record.main()); and the writing layer (ros.mcap_file.McapFile) alone, with the same faults.
 """
 import errno
 import io
@@ -382,7 +382,7 @@ def test_writer_gives_what_mcaps_writer_gives(tmp_path):
     statistics, chunk index, schemas, channels, messages, metadata)."""
     from mcap.writer import CompressionType, Writer
 
-    from snake_glider_sim.nodes.record import McapFile
+    from snake_glider_sim.ros.mcap_file import McapFile
 
     msgs = _messages()
     ref = io.BytesIO()
@@ -410,7 +410,7 @@ def test_writer_gives_what_mcaps_writer_gives(tmp_path):
 def test_writer_rolls_a_failed_chunk_back_and_finishes(tmp_path, monkeypatch, fault):
     """A chunk whose write fails is cut off the file; the file is then finished with every
     message of the complete chunks (readable, CRCs right), the failed chunk's counted."""
-    from snake_glider_sim.nodes import record
+    from snake_glider_sim.ros import mcap_file
 
     msgs = _messages()
     real_pwrite, real_truncate = os.pwrite, os.ftruncate
@@ -434,11 +434,11 @@ def test_writer_rolls_a_failed_chunk_back_and_finishes(tmp_path, monkeypatch, fa
             raise OSError(errno.EIO, os.strerror(errno.EIO))
         return real_truncate(fd, length)
 
-    monkeypatch.setattr(record.os, "pwrite", pwrite)
-    monkeypatch.setattr(record.os, "ftruncate", ftruncate)
+    monkeypatch.setattr(mcap_file.os, "pwrite", pwrite)
+    monkeypatch.setattr(mcap_file.os, "ftruncate", ftruncate)
     path = tmp_path / "x.mcap"
     fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL)
-    writer = record.McapFile(fd, 4096, profile="ros2", library="x")
+    writer = mcap_file.McapFile(fd, 4096, profile="ros2", library="x")
     with pytest.raises(OSError) as err:
         _fill(writer, msgs)
     assert err.value.errno == (errno.ENOSPC if fault.startswith("ENOSPC") else errno.EIO)
@@ -459,12 +459,12 @@ def test_writer_rolls_a_failed_chunk_back_and_finishes(tmp_path, monkeypatch, fa
 def test_a_bag_left_by_a_killed_recorder_with_its_reserve_may_be_overwritten(tmp_path):
     """A SIGKILL leaves the space reserve in the bag folder: overwrite:=true still takes
     that folder for a bag of record's (and nothing else besides)."""
-    from snake_glider_sim.nodes import record
+    from snake_glider_sim.ros import mcap_file
 
     folder = tmp_path / "bag"
     folder.mkdir()
-    (folder / "bag_0.mcap").write_bytes(record.MCAP_MAGIC)
-    (folder / record.RESERVE_NAME).write_bytes(bytes(16))
-    assert record._is_bag_folder(str(folder))
+    (folder / "bag_0.mcap").write_bytes(mcap_file.MCAP_MAGIC)
+    (folder / mcap_file.RESERVE_NAME).write_bytes(bytes(16))
+    assert mcap_file._is_bag_folder(str(folder))
     (folder / "other.txt").write_text("keep me")
-    assert not record._is_bag_folder(str(folder))
+    assert not mcap_file._is_bag_folder(str(folder))

@@ -183,7 +183,7 @@ def test_far_state_draws_a_bounded_ground(tmp_path, offset):
     """One state 1e7 m away (a long fall could get there: drawn, the ground grid coarser) or
     1e12 m away (no glide: not drawn, counted in the warning). Before: replay tried to
     allocate a ground grid of 1 m cells over the whole extent (7.28 TiB) and died."""
-    from snake_glider_sim.nodes import viz
+    from snake_glider_sim.ros import viz
 
     path, total = _example_with(tmp_path, _move(offset))
     out = tmp_path / "out.rrd"
@@ -410,7 +410,7 @@ def test_rerun_view_survives_its_viewer_closing(tmp_path):
     """The viewer (a rerun gRPC server of our own) goes away while states come: rerun_view
     says so, keeps running, and Ctrl-C then ends it in one line, exit 0 (before: a
     traceback, exit 1)."""
-    from snake_glider_sim.nodes.rerun_env import analytics_off_env, rerun_binary
+    from snake_glider_sim.ros.rerun_env import analytics_off_env, rerun_binary
 
     domain, port = new_domain(), free_port()
     server = subprocess.Popen([rerun_binary(), "--serve-grpc", "--bind", "127.0.0.1", "--port",

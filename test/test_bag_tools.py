@@ -128,7 +128,7 @@ def test_rerun_mcap_loader_resolves_every_type(bag, tmp_path):
     import rerun.chunk as rc
 
     out = tmp_path / "conv.rrd"
-    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+    from snake_glider_sim.ros.rerun_env import analytics_off_env
 
     conv = subprocess.run([RERUN, "mcap", "convert", bag_mcap(bag), "-o", str(out)],
                           capture_output=True, text=True, env=analytics_off_env(ros_env(0)),

@@ -231,7 +231,8 @@ def test_killed_controller_watchdog_then_new_controller_takes_over(tmp_path):
 
 
 def _count_states_front_to_back(path):
-    from snake_glider_sim.nodes.replay import ReplayError, _read_states
+    from snake_glider_sim.ros.bag import ReplayError
+    from snake_glider_sim.ros.rrd import _read_states
 
     try:
         states, warning = _read_states(str(path))

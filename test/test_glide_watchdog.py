@@ -19,15 +19,15 @@ def test_progress_watch_names_a_stopped_child_and_a_standing_clock():
     """The watch itself, over real processes: a child stopped with SIGSTOP is named after
     STOPPED_CHILD_S; a sim time that stands still is a stall after the timeout, a paused one
     is not; moving time is never one."""
-    from snake_glider_sim.nodes.glide import STOPPED_CHILD_S, _Progress
+    from snake_glider_sim.ros.launch import STOPPED_CHILD_S, Progress
 
-    class Children:  # (the shape of glide._Children.procs: name, Popen, log)
+    class Children:  # (the shape of launch.Children.procs: name, Popen, log)
         procs = []
 
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     Children.procs = [("controller", sleeper, None)]
     try:
-        watch = _Progress(Children, stall_timeout_s=1.0)
+        watch = Progress(Children, stall_timeout_s=1.0)
         t, t0 = 0.0, time.monotonic()
         while time.monotonic() - t0 < 2.0:              # moving time: never a stall
             t += 0.01
@@ -43,7 +43,7 @@ def test_progress_watch_names_a_stopped_child_and_a_standing_clock():
             time.sleep(0.05)
         assert got and "stood still" in got and "1 s" in got, got
         assert time.monotonic() - t0 >= 1.0 - 0.1
-        watch = _Progress(Children, stall_timeout_s=1e6)
+        watch = Progress(Children, stall_timeout_s=1e6)
         os.kill(sleeper.pid, signal.SIGSTOP)
         got, t0 = None, time.monotonic()
         while got is None and time.monotonic() - t0 < 30:

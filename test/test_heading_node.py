@@ -62,7 +62,7 @@ def test_state_encoder_bytes_equal_serialize_message_with_the_wind():
     from snake_glider_msgs.msg import ChainState
 
     from snake_glider_sim.model import ChainModel
-    from snake_glider_sim.nodes.common import StateEncoder
+    from snake_glider_sim.ros.cdr import StateEncoder
 
     for n in (3, 4):
         m = ChainModel(n)
@@ -353,7 +353,7 @@ def test_glide_with_a_turn_and_a_gust_is_recorded_and_replayed(tmp_path):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    from snake_glider_sim.nodes.glide import run_glide
+    from snake_glider_sim.ros.glide_run import run_glide
 
     folder = str(tmp_path / "turn")
     # (from the fixed point's attitude: from the default perturbed start the LQR's recovery
@@ -416,8 +416,7 @@ def test_glide_with_a_turn_and_a_gust_is_recorded_and_replayed(tmp_path):
         assert rows.get(entity, 0) == len(statuses), entity
     # what is drawn: the wind arrow is the state's wind to scale, the goal arrow points along
     # the goal heading, the error plotted is the status's
-    from snake_glider_sim.nodes import replay
-
+    from snake_glider_sim.ros import rerun_layout
     cols = {}
     for chunk in rc.RrdReader(s["rrd"]).store().stream():
         path = str(chunk.entity_path)
@@ -429,7 +428,7 @@ def test_glide_with_a_turn_and_a_gust_is_recorded_and_replayed(tmp_path):
     wind_arrows = np.array([v[0] for v in cols["/world/glider/wind"]])
     assert np.abs(wind_arrows).max() > 0
     assert np.linalg.norm(wind_arrows, axis=1).max() == pytest.approx(
-        replay.WIND_SCALE_S * np.linalg.norm(w, axis=1).max(), rel=1e-6)
+        rerun_layout.WIND_SCALE_S * np.linalg.norm(w, axis=1).max(), rel=1e-6)
     goal = np.array(cols["/world/glider/heading_goal"][0][0])
     assert math.atan2(goal[1], goal[0]) == pytest.approx(statuses[0].goal_heading, abs=1e-6)
     errors = sorted(v[0] for v in cols["/plots/heading/error"])
@@ -481,7 +480,7 @@ def test_controller_nodes_feed_back_the_velocity_relative_to_the_air(tmp_path):
 
     from snake_glider_sim.model import ChainModel, Wind, lqr_controller
     from snake_glider_sim.model import kernels as fast
-    from snake_glider_sim.nodes import common
+    from snake_glider_sim.ros import cdr
 
     still = ChainModel(3)
     wind = np.array([1.0, 3.0, -0.5])
@@ -494,7 +493,7 @@ def test_controller_nodes_feed_back_the_velocity_relative_to_the_air(tmp_path):
     assert np.max(np.abs(want - ground)) > 1e-4  # the wind matters for this law
 
     # the sim's own layout: the numbers of the message (fast.outputs) for x, with the wind
-    enc = common.StateEncoder(3, still.joint_names)
+    enc = cdr.StateEncoder(3, still.joint_names)
     values = np.zeros(enc.size)
     ok = fast.outputs(still._plant, x, np.zeros(2), values[:enc.layout["wind_velocity"].start])
     assert ok

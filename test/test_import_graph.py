@@ -175,3 +175,70 @@ def test_nothing_outside_the_model_library_reads_a_private_attribute_of_a_model(
                             bad.append(f"{os.path.relpath(path, REPO)}:{node.lineno} "
                                        f"{owner}.{node.attr}")
     assert not bad, bad
+
+
+def test_the_executables_are_leaves_and_the_plumbing_imports_no_executable(graph):
+    """``snake_glider_sim.nodes`` holds only the executables (item 4): no module of the
+    packages imports one of them (what nodes share lives in snake_glider_sim.ros), and the
+    ROS plumbing reaches no executable through any chain of imports."""
+    execs = [m for m in _internal(graph) if m.startswith("snake_glider_sim.nodes.")]
+    assert execs
+    bad = sorted((a, b) for a in _internal(graph) for b in
+                 graph.find_modules_directly_imported_by(a)
+                 if b in execs and a != b)
+    assert not bad, bad
+    for target in execs:
+        chain = graph.find_shortest_chain(importer="snake_glider_sim.ros", imported=target,
+                                          as_packages=True)
+        assert chain is None, " -> ".join(chain)
+
+
+#: Longest module of the packages, lines (issue #20: rooms a newcomer can read).
+MAX_MODULE_LINES = 500
+
+
+def test_no_module_is_longer_than_the_limit():
+    long = []
+    for pkg in PACKAGES:
+        for folder, _, names in os.walk(os.path.join(REPO, pkg)):
+            for name in names:
+                if name.endswith(".py") and "__pycache__" not in folder:
+                    path = os.path.join(folder, name)
+                    with open(path, encoding="utf-8") as fh:
+                        n = sum(1 for _ in fh)
+                    if n > MAX_MODULE_LINES:
+                        long.append(f"{os.path.relpath(path, REPO)}: {n} lines")
+    assert not long, long
+
+
+def test_importing_the_ros_plumbing_and_the_nodes_changes_no_environment_variable():
+    """No side effects at import (item 4): a fresh interpreter with a bare environment
+    imports every module of snake_glider_sim.ros, snake_glider_sim.nodes and
+    snake_glider_control and finds its environment as it was; the defaults the nodes need
+    come from environment.apply_defaults, which run_node calls before rclpy.init."""
+    import subprocess
+
+    mods = []
+    for pkg in ("snake_glider_sim/ros", "snake_glider_sim/nodes", "snake_glider_control"):
+        for name in sorted(os.listdir(os.path.join(REPO, pkg))):
+            if name.endswith(".py") and name not in ("setup.py",):
+                mods.append(pkg.replace("/", ".") + ("" if name == "__init__.py"
+                                                     else "." + name[:-3]))
+    code = ("import os, importlib, json; before = dict(os.environ)\n"
+            f"for m in {mods!r}: importlib.import_module(m)\n"
+            "after = dict(os.environ)\n"
+            "print(json.dumps({k: [before.get(k), after.get(k)] for k in set(before) | "
+            "set(after) if before.get(k) != after.get(k)}))\n")
+    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": os.environ.get("HOME", "/"),
+           "PYTHONPATH": REPO}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "{}", out.stdout
+    # ... and the defaults are there when a node starts (what the import used to do):
+    code = ("import os; from snake_glider_sim.ros import environment\n"
+            "environment.apply_defaults(); print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], "
+            "os.path.isfile(os.environ['FASTDDS_DEFAULT_PROFILES_FILE']))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.stdout.split() == ["LOCALHOST", "True"], out.stderr[-2000:]

@@ -110,7 +110,7 @@ def test_the_gait_sampled_from_its_points_is_within_the_quintic_bound():
 
 
 def test_trajectory_bytes_are_rclpys_without_its_leftovers():
-    """The gait's serialised trajectory (common.TrajectoryEncoder) decodes with rclpy and
+    """The gait's serialised trajectory (cdr.TrajectoryEncoder) decodes with rclpy and
     rosbags to the numbers put in; its bytes are rclpy's serialisation of the same message
     but for alignment padding (rclpy's buffer leftovers; ours zero) and the bytes rclpy
     appends after the last field (which rosbags refuses)."""
@@ -118,7 +118,7 @@ def test_trajectory_bytes_are_rclpys_without_its_leftovers():
     from rosbags.typesys import Stores, get_typestore
     from trajectory_msgs.msg import JointTrajectory
 
-    from snake_glider_sim.nodes.common import TrajectoryEncoder
+    from snake_glider_sim.ros.cdr import TrajectoryEncoder
 
     rng = np.random.default_rng(7)
     for names in (["joint_1", "joint_2"], [f"joint_{k}" for k in range(1, 20)]):
@@ -160,7 +160,7 @@ def test_lockstep_glide_is_the_same_with_trajectories_and_with_commands(tmp_path
     """The trajectory's first point is the state's command and a point's time is sampled
     exactly, so the states are the same bytes (on this machine, in one run) as with one
     JointCommand per state."""
-    from snake_glider_sim.nodes.glide import run_glide
+    from snake_glider_sim.ros.glide_run import run_glide
 
     bags = {}
     for interface in ("joint_trajectory", "joint_command"):
@@ -201,8 +201,8 @@ def _field_tools_read_the_trajectories(folder, counts, tmp_path):
     from rosbags.typesys import Stores, get_typestore
 
     from ros_helpers import foxglove_decode, ros_env
-    from snake_glider_sim.nodes.record import type_hash
-    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+    from snake_glider_sim.ros.bag_schema import type_hash
+    from snake_glider_sim.ros.rerun_env import analytics_off_env
 
     name = "trajectory_msgs/msg/JointTrajectory"
     assert type_hash(name) == get_typestore(Stores.ROS2_KILTED).hash_rihs01(name)

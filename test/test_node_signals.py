@@ -1,4 +1,4 @@
-"""How a node process (common.run_node) ends on Ctrl-C, over real rclpy processes.
+"""How a node process (runtime.run_node) ends on Ctrl-C, over real rclpy processes.
 
 A SIGINT while spinning ends the spin between callbacks: a callback that is running when it
 arrives finishes (before: Python's KeyboardInterrupt landed inside it; in fresh-clone CI a
@@ -23,7 +23,7 @@ pytestmark = pytest.mark.ros
 NODE = textwrap.dedent("""
     import faulthandler, signal, sys, time
     from rclpy.node import Node
-    from snake_glider_sim.nodes import common
+    from snake_glider_sim.ros import runtime
 
     faulthandler.register(signal.SIGUSR1, all_threads=True)  # (the test's view of a hang)
 
@@ -76,7 +76,7 @@ NODE = textwrap.dedent("""
         def close(self):
             print("closed", flush=True)
 
-    raise SystemExit(common.run_node(Busy, sys.argv[:1]))
+    raise SystemExit(runtime.run_node(Busy, sys.argv[:1]))
 """)
 
 

@@ -20,7 +20,7 @@ def _expected():
     """node name -> {parameter: (type, (lo, hi) or None, read_only)} from the nodes' tables."""
     from rcl_interfaces.msg import ParameterType as T
 
-    from snake_glider_control import controllers as c
+    from snake_glider_control import controllers as c, heading_node
     from snake_glider_sim.nodes import markers, record, sim
 
     types = {bool: T.PARAMETER_BOOL, int: T.PARAMETER_INTEGER, float: T.PARAMETER_DOUBLE,
@@ -37,7 +37,7 @@ def _expected():
                    for n, s in sim.PARAMETERS.items()}}
     out["sim"]["robot_description"] = (T.PARAMETER_STRING, None, False)
     for name, cls in (("lqr", c.LQRNode), ("torque_undulation", c.TorqueUndulationNode),
-                      ("kinematic_gait", c.KinematicGaitNode), ("heading", c.HeadingNode)):
+                      ("kinematic_gait", c.KinematicGaitNode), ("heading", heading_node.HeadingNode)):
         out[name] = {n: entry(r.default, r.lo, r.hi, r.zero, r.runtime is not None)
                      for n, r in cls.rules().items()}
     out["markers"] = {n: entry(d, lo, hi, False, True)

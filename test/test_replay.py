@@ -260,23 +260,23 @@ def test_robot_model_without_a_usable_description_draws_the_models_urdf():
     only) gets the model library's URDF; one with a robot_description that is not a URDF of
     the state's joints gets it too, with a warning naming why; a state the library has no
     model for gets no robot model, with a warning."""
-    from snake_glider_sim.nodes import replay
-    from snake_glider_sim.nodes.bag import read_states
+    from snake_glider_sim.ros import rerun_log
+    from snake_glider_sim.ros.bag import read_states
 
     states, _, _ = read_states(EXAMPLE)
     warnings = []
-    assert replay.robot_model([], states[0], warnings).joint_names == ("joint_1", "joint_2")
+    assert rerun_log.robot_model([], states[0], warnings).joint_names == ("joint_1", "joint_2")
     assert warnings == []  # a recording of the states only: nothing to warn about
     for descriptions, why in ((["<robot name='x'><link name='a'/></robot>"],
                                "no revolute joint joint_1"),
                               (["<not a urdf"], "not a URDF"),
                               (["\x00" * 100], "not a URDF")):
         warnings = []
-        model = replay.robot_model(descriptions, states[0], warnings)
+        model = rerun_log.robot_model(descriptions, states[0], warnings)
         assert model is not None and model.joint_names == ("joint_1", "joint_2")
         assert len(warnings) == 1 and why in warnings[0] and "n = 3" in warnings[0], warnings
     bad = states[0]
     bad.n_links = 1
     warnings = []
-    assert replay.robot_model([], bad, warnings) is None
+    assert rerun_log.robot_model([], bad, warnings) is None
     assert len(warnings) == 1 and warnings[0].startswith("robot model not drawn: ")

@@ -13,7 +13,7 @@ pytestmark = pytest.mark.ros
 
 
 def test_glide_lqr_converges_and_mcap_has_every_message(tmp_path):
-    from snake_glider_sim.nodes.glide import run_glide
+    from snake_glider_sim.ros.glide_run import run_glide
 
     folder = str(tmp_path / "glide")
     out = bag_mcap(folder)
@@ -58,7 +58,7 @@ def test_glide_lqr_converges_and_mcap_has_every_message(tmp_path):
     assert n_all == sum(counts.values())
 
     # rerun's own MCAP importer accepts the file.
-    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+    from snake_glider_sim.ros.rerun_env import analytics_off_env
 
     rerun = os.path.join(os.path.dirname(os.sys.executable), "rerun")
     conv = subprocess.run([rerun, "mcap", "convert", out, "-o", str(tmp_path / "conv.rrd")],

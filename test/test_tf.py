@@ -67,7 +67,7 @@ def test_tf2_msgs_built_here_has_the_distributions_type_hashes():
     distribution's type (a bag of ours then matches a ROS install's tf2_msgs)."""
     from rosbags.typesys import Stores, get_typestore
 
-    from snake_glider_sim.nodes.record import type_hash
+    from snake_glider_sim.ros.bag_schema import type_hash
 
     store = get_typestore(Stores.ROS2_KILTED)
     for name in ("tf2_msgs/msg/TFMessage", "tf2_msgs/msg/TF2Error", "nav_msgs/msg/Odometry",
@@ -76,7 +76,7 @@ def test_tf2_msgs_built_here_has_the_distributions_type_hashes():
 
 
 def test_cdr_layout_finds_the_padding_and_the_end_of_rclpys_bytes():
-    """common.cdr_layout (which zeroes the padding of the /tf and /odom templates, so that a
+    """cdr.cdr_layout (which zeroes the padding of the /tf and /odom templates, so that a
     lockstep bag's bytes repeat): for messages of several shapes, bytes it calls padding
     change nothing when overwritten (rclpy and rosbags decode the same message), and the
     bytes up to its end decode (rosbags allows at most 3 after it)."""
@@ -88,7 +88,7 @@ def test_cdr_layout_finds_the_padding_and_the_end_of_rclpys_bytes():
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-    from snake_glider_sim.nodes.common import cdr_layout
+    from snake_glider_sim.ros.cdr import cdr_layout
 
     store = get_typestore(Stores.ROS2_KILTED)
     tf = TFMessage(transforms=[TransformStamped(child_frame_id="r1/link_2"),
@@ -121,7 +121,7 @@ def test_cdr_layout_finds_the_padding_and_the_end_of_rclpys_bytes():
 # ------------------------------------------------------------------ over real processes
 @pytest.fixture(scope="module")
 def glide(tmp_path_factory):
-    from snake_glider_sim.nodes.glide import run_glide
+    from snake_glider_sim.ros.glide_run import run_glide
 
     folder = str(tmp_path_factory.mktemp("tf") / "glide")
     s = run_glide("lqr", 4, 2.0, 20.0, 25.0, output=folder, rrd=False, domain_id=new_domain(),

@@ -47,8 +47,8 @@ def expected_geometry(msg):
 
 def test_drawn_geometry_matches_an_independent_computation():
     from snake_glider_sim.model.parameters import Parameters
-    from snake_glider_sim.nodes import viz
-    from snake_glider_sim.nodes.bag import read_states
+    from snake_glider_sim.ros import viz
+    from snake_glider_sim.ros.bag import read_states
 
     p = Parameters()
     assert (viz.CHORD_M, viz.DEPTH_M) == (p.chord, p.depth)  # the real cross-section
@@ -86,7 +86,7 @@ def test_drawn_geometry_matches_an_independent_computation():
 def test_rotation_quaternion_round_trip():
     from scipy.spatial.transform import Rotation
 
-    from snake_glider_sim.nodes import viz
+    from snake_glider_sim.ros import viz
 
     for q in Rotation.random(50, random_state=1).as_quat():
         m = viz.quaternion_matrix(*q)

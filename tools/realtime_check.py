@@ -45,7 +45,7 @@ def main(argv=None):
 
     import screenshots as shots  # (Chromium flags, free ports, analytics-off env)
 
-    from snake_glider_sim.nodes.processes import stop_group
+    from snake_glider_sim.ros.processes import stop_group
 
     tmp = tempfile.mkdtemp(prefix="snake_glider_rt_")
     domain = 150 + os.getpid() % 50

@@ -3,7 +3,7 @@
     .venv/bin/python tools/screenshots.py [--bag bags/example/lqr_n3_3s] [--out docs/screenshots]
 
 For each shot it writes a Rerun recording of the bag's states up to the shot's sim time
-(``replay.log_states``, so exactly what ``replay`` logs, with the shot's layout), serves it
+(``rerun_log.log_states``, so exactly what ``replay`` logs, with the shot's layout), serves it
 with the rerun binary on 127.0.0.1 (``rerun --serve-web``), opens the web viewer in headless
 Chromium (Debian's ``/usr/bin/chromium``, driven by Playwright; WebGL rendered in software by
 SwiftShader), waits until the chain is drawn and saves a PNG. The check that the chain is
@@ -78,7 +78,7 @@ def free_port():
 def rerun_env():
     """Analytics off: XDG dirs where 'rerun analytics disable' was run (nodes/rerun_env.py,
     under build/ here), and CI=1."""
-    from snake_glider_sim.nodes.rerun_env import analytics_off_env
+    from snake_glider_sim.ros.rerun_env import analytics_off_env
 
     return analytics_off_env(dict(os.environ, CI="1", SNAKE_GLIDER_RERUN_HOME=os.path.join(
         REPO, "build", "rerun_home")))
@@ -88,20 +88,19 @@ def write_rrd(states, t_s, layout, path, descriptions=()):
     import rerun as rr
     import rerun.blueprint as rrb
 
-    from snake_glider_sim.nodes import replay
-
+    from snake_glider_sim.ros import rerun_layout, rerun_log
     upto = [m for m in states if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
             <= t_s + 1e-9]
     panels = [rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed")]
     if layout in ("follow", "robot"):
-        view = replay.follow_view() if layout == "follow" else replay.robot_view()
+        view = rerun_layout.follow_view() if layout == "follow" else rerun_layout.robot_view()
         bp = rrb.Blueprint(view, *panels,
                            rrb.TimePanel(state="collapsed", play_state="following"))
     else:
-        bp = replay.blueprint(*panels, rrb.TimePanel(state="collapsed", play_state="following"))
+        bp = rerun_layout.blueprint(*panels, rrb.TimePanel(state="collapsed", play_state="following"))
     rec = rr.RecordingStream("snake_glider_replay")
     rec.save(path)
-    replay.log_states(rec, upto, bp, descriptions=list(descriptions))
+    rerun_log.log_states(rec, upto, bp, descriptions=list(descriptions))
     rec.flush()
     rec.disconnect()
     return len(upto)
@@ -110,8 +109,8 @@ def write_rrd(states, t_s, layout, path, descriptions=()):
 def shoot(browser, rrd, png, region, log, robot=False):
     """Serve ``rrd``, open the web viewer, wait for the chain, save ``png``; returns the
     chain-pixel fraction of the follow view."""
-    from snake_glider_sim.nodes.processes import stop_group
-    from snake_glider_sim.nodes.rerun_env import rerun_binary
+    from snake_glider_sim.ros.processes import stop_group
+    from snake_glider_sim.ros.rerun_env import rerun_binary
 
     grpc, web = free_port(), free_port()
     cmd = [rerun_binary(), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc),
@@ -171,8 +170,8 @@ def main(argv=None):
         print("screenshots: error: no playwright; install it with "
               "'.venv/bin/pip install -r requirements-screenshots.txt'", file=sys.stderr)
         return 2
-    from snake_glider_sim.nodes.bag import ReplayError, read_states
-    from snake_glider_sim.nodes.replay import robot_descriptions
+    from snake_glider_sim.ros.bag import ReplayError, read_states
+    from snake_glider_sim.ros.rerun_log import robot_descriptions
 
     try:
         states, _, warnings = read_states(args.bag)

@@ -167,7 +167,7 @@ class HeadingController:
         self.fine_time_s = check_positive(fine_time_s, "fine_time_s", "s")
         self.tilt_gate_rad = check_positive(tilt_gate_rad, "tilt_gate_rad", "rad")
         self.yaw_error_limit_rad = check_positive(yaw_error_limit_rad, "yaw_error_limit_rad",
-                                                   "rad")
+                                                  "rad")
         yaw_dev = check_positive(yaw_max_deviation_rad, "yaw_max_deviation_rad", "rad")
         lqr_max_torque = check_positive(lqr_max_torque, "lqr_max_torque", "N m")
         max_effort = check_positive(max_effort, "max_effort", "N m")
@@ -217,7 +217,7 @@ class HeadingController:
         """New goal heading (rad, any value; wrapped). The current turn is re-decided at the
         next call (an undulation in progress still ends at a zero of its sine)."""
         self.goal_heading_rad = float(wrap_angle(check_angle(goal_heading_rad,
-                                                         "goal_heading_rad")))
+                                                             "goal_heading_rad")))
         self._new_goal = True
 
     def reset(self):

@@ -11,7 +11,7 @@ divergence (|phi| or |psi| at the divergence angle, section 3) or at a non-finit
 compiled kernels.
 
 The ROS simulator node (:mod:`snake_glider_sim.nodes.sim`) hosts one: parameters become its
-arguments, commands the held input, its outputs messages. :func:`~.heading.simulate_zoh`,
+arguments, commands the held input, its outputs messages. :func:`~.zoh.simulate_zoh`,
 the library's 100 Hz zero-order-hold loop, flies a controller with the same core, so the two
 cannot drift apart.
 """

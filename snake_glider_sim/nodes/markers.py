@@ -25,14 +25,14 @@ from __future__ import annotations
 import math
 import sys
 
-from . import common, viz
+from snake_glider_sim.ros import cdr, names, parameters, runtime, viz
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from geometry_msgs.msg import Point  # noqa: E402
 
-STATE_TOPIC = common.STATE_TOPIC
+STATE_TOPIC = names.STATE_TOPIC
 MARKERS_TOPIC = "markers"
 #: Metres of wind arrow per m/s (as the Rerun follow view: replay.WIND_SCALE_S).
 WIND_SCALE_S = 0.1
@@ -167,10 +167,10 @@ class MarkersNode(Node):
         forces = self.get_parameter("forces").value
         if not isinstance(forces, bool):
             raise ValueError(f"parameter forces must be true or false, got {forces!r}")
-        descriptors = {name: common.parameter_descriptor(default, text, lo, hi, read_only=True)
+        descriptors = {name: parameters.parameter_descriptor(default, text, lo, hi, read_only=True)
                        for name, (default, lo, hi, text) in PARAMETERS.items()}
-        descriptors["forces"] = common.parameter_descriptor(True, forces_text, read_only=True)
-        common.describe_parameters(self, descriptors)
+        descriptors["forces"] = parameters.parameter_descriptor(True, forces_text, read_only=True)
+        parameters.describe_parameters(self, descriptors)
         # Read at start-up only: a change at run time is refused with the reason, not
         # reported successful with no effect.
         self.add_on_set_parameters_callback(self._refuse_parameter_changes)
@@ -194,7 +194,7 @@ class MarkersNode(Node):
                             start_parameter_services=False)
         self._sub = self._reader.create_subscription(ChainState, STATE_TOPIC, lambda m: None,
                                                      STATE_QOS, raw=True)
-        self.create_timer(1.0 / POLL_HZ, common.guarded(self, self._poll))
+        self.create_timer(1.0 / POLL_HZ, runtime.guarded(self, self._poll))
         self.get_logger().info(f"markers of {self.resolve_topic_name(STATE_TOPIC)} on "
                                f"{self.resolve_topic_name(MARKERS_TOPIC)} at "
                                f"{self.rate_hz:g} Hz of sim time")
@@ -209,7 +209,7 @@ class MarkersNode(Node):
             self._on_raw_state(got[0])
 
     def _on_raw_state(self, data):
-        stamp = common.state_header(data)
+        stamp = cdr.state_header(data)
         if stamp is None:
             self.get_logger().warning("unreadable state message ignored",
                                       throttle_duration_sec=5.0)
@@ -229,7 +229,7 @@ class MarkersNode(Node):
         self._on_state(deserialize_message(data, self._type), slot)
 
     def _on_state(self, msg, slot):
-        from .bag import valid_chain_state
+        from snake_glider_sim.ros.bag import valid_chain_state
 
         if not valid_chain_state(msg):
             self.get_logger().warning("state with arrays inconsistent with n_links ignored",
@@ -256,7 +256,7 @@ class MarkersNode(Node):
 
 def main(argv=None):
     try:
-        return common.run_node(MarkersNode, argv)
+        return runtime.run_node(MarkersNode, argv)
     except KeyboardInterrupt:  # a stop signal while the node was being built
         print("markers: interrupted during start-up", file=sys.stderr)
         return 130

@@ -2,8 +2,9 @@
 
 Subscribes to ``state`` (snake_glider_msgs/ChainState; relative, so a namespace moves it) and
 ``heading_status`` (snake_glider_msgs/HeadingStatus, when the heading controller runs: its goal
-and error) and logs every state to Rerun as ``replay`` does, with the same blueprint (a 3D view following the
-chain, a world view, the plots), on the sim-time timeline ``sim_time``. Where to:
+and error) and logs every state to Rerun as ``replay`` does, with the same blueprint (a 3D
+view following the chain, a world view, the plots), on the sim-time timeline ``sim_time``.
+Where to:
 
     rerun_view                      # spawn the native viewer (needs a display; if one already
                                     # listens on --grpc-port, log to it)
@@ -27,16 +28,11 @@ import subprocess
 import sys
 import time
 
-os.environ.setdefault("RERUN_ANALYTICS", "0")
-# The rerun SDK's own (Rust) log lines, multi-line and repeated while a viewer is away: the
-# node says what happens itself, in one line each (set RUST_LOG to see them).
-os.environ.setdefault("RUST_LOG", "off")
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import common  # noqa: E402
-from .rerun_env import BIND, check_free, check_ports, rerun_binary  # noqa: E402
-
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa
+from snake_glider_sim.ros import cdr, names, runtime
+from snake_glider_sim.ros.rerun_env import BIND, check_free, check_ports, rerun_binary
 
 APP_ID = "snake_glider_live"
 GRPC_PORT, WEB_PORT = 9876, 9090
@@ -59,7 +55,7 @@ _SERVERS = []
 
 
 def _stop_servers():
-    from .processes import stop_group
+    from snake_glider_sim.ros.processes import stop_group
 
     while _SERVERS:
         stop_group(_SERVERS.pop(), (5.0, 3.0))
@@ -83,7 +79,7 @@ def endpoint(url):
     """(host, port) of a Rerun gRPC URL; raises ViewError."""
     from urllib.parse import urlsplit
 
-    from .bag import quote
+    from snake_glider_sim.ros.bag import quote
 
     try:
         parts = urlsplit(url)
@@ -142,7 +138,7 @@ def parse_args(argv):
             raise ViewError(f"--save {args.save}: directory {parent} is not writable")
     elif args.connect is not None:
         if not args.connect.startswith(("rerun+http://", "rerun+https://", "rerun://")):
-            from .bag import quote
+            from snake_glider_sim.ros.bag import quote
 
             raise ViewError(f"--connect {quote(args.connect)}: a Rerun gRPC URL looks like "
                             f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy")
@@ -176,15 +172,15 @@ class RerunViewNode(Node):
         self.not_drawn = 0      # states that came while no viewer listened
         self.undelivered = False  # a recording ended with states the viewer did not take
         # (the subscription first: once a server runs, nothing slow or failing comes after)
-        self.create_subscription(ChainState, common.STATE_TOPIC,
-                                 common.guarded(self, self._on_state), STATE_QOS)
+        self.create_subscription(ChainState, names.STATE_TOPIC,
+                                 runtime.guarded(self, self._on_state), STATE_QOS)
         from snake_glider_msgs.msg import HeadingStatus
 
-        from .replay import HEADING_STATUS_TOPIC
+        from snake_glider_sim.ros.rerun_layout import HEADING_STATUS_TOPIC
 
-        # the heading controller's goal and error, when one runs (replay.log_heading_status)
+        # the heading controller's goal and error, when one runs (rerun_log.log_heading_status)
         self.create_subscription(HeadingStatus, HEADING_STATUS_TOPIC,
-                                 common.guarded(self, self._on_heading_status), STATE_QOS)
+                                 runtime.guarded(self, self._on_heading_status), STATE_QOS)
         if args.serve:
             _check_free("--grpc-port", args.grpc_port)
             _check_free("--web-port", args.web_port)
@@ -207,13 +203,13 @@ class RerunViewNode(Node):
                 self._start_rerun(["--bind", BIND, "--port", str(args.grpc_port)],
                                   own_group=False)
                 where = f"a native viewer ({self.url})"
-        self.get_logger().info(f"logging {self.resolve_topic_name(common.STATE_TOPIC)} to "
+        self.get_logger().info(f"logging {self.resolve_topic_name(names.STATE_TOPIC)} to "
                                f"{where}")
         if self.url is not None:
             self.endpoint = endpoint(self.url)
             self.get_logger().info(f"connecting to {self.url}")
             self._probe()
-            self.create_timer(PROBE_PERIOD_S, common.guarded(self, self._probe))
+            self.create_timer(PROBE_PERIOD_S, runtime.guarded(self, self._probe))
 
     def _probe(self):
         """Check that the viewer listens; say so when that changes. A viewer that went away
@@ -237,8 +233,8 @@ class RerunViewNode(Node):
         self.viewer_up = up
 
     def _start_rerun(self, opts, own_group):
-        from .processes import die_with_parent
-        from .rerun_env import analytics_off_env
+        from snake_glider_sim.ros.processes import die_with_parent
+        from snake_glider_sim.ros.rerun_env import analytics_off_env
 
         env = analytics_off_env(dict(os.environ, CI="1"))  # analytics off (rerun_env)
         # A server of ours: its own group, stopped with the node (SIGTERM from the kernel even
@@ -269,8 +265,7 @@ class RerunViewNode(Node):
     def _new_recording(self, msg):
         import rerun as rr
 
-        from . import replay
-
+        from snake_glider_sim.ros import rerun_layout, rerun_log
         self._end_recording()
         self.recordings += 1
         rec = rr.RecordingStream(APP_ID)
@@ -279,9 +274,9 @@ class RerunViewNode(Node):
         else:
             rec.connect_grpc(self.url)
         rec.send_recording_name(f"live {self.recordings}: n = {msg.n_links}, "
-                                f"from t = {common.msg_to_time(msg.header.stamp):.2f} s")
-        replay.send_blueprint(rec)  # (a live stream: the viewer follows the newest data)
-        self.rec, self.trail = rec, replay.Trail()
+                                f"from t = {cdr.msg_to_time(msg.header.stamp):.2f} s")
+        rerun_layout.send_blueprint(rec)  # (a live stream: the viewer follows the newest data)
+        self.rec, self.trail = rec, rerun_log.Trail()
         self.get_logger().info(f"recording {self.recordings} (n_links {msg.n_links})")
 
     def _end_recording(self):
@@ -301,8 +296,8 @@ class RerunViewNode(Node):
             self.undelivered = True
 
     def _on_state(self, msg):
-        from . import replay
-        from .bag import valid_chain_state
+        from snake_glider_sim.ros import rerun_log
+        from snake_glider_sim.ros.bag import valid_chain_state
 
         if not valid_chain_state(msg):
             self.get_logger().warning("state that is not a consistent, finite ChainState "
@@ -315,22 +310,22 @@ class RerunViewNode(Node):
                 self.get_logger().info(f"first state received; no viewer on {self.url} yet: "
                                        f"not drawn until one listens")
             return
-        t = common.msg_to_time(msg.header.stamp)
+        t = cdr.msg_to_time(msg.header.stamp)
         if self.rec is None or t < self.last[0] - 1e-9 or msg.n_links != self.last[1]:
             self._new_recording(msg)
         self.last = (t, msg.n_links)
-        replay.log_state(self.rec, msg, self.trail, forces=not self.args.no_forces)
+        rerun_log.log_state(self.rec, msg, self.trail, forces=not self.args.no_forces)
         self.logged += 1
 
     def _on_heading_status(self, msg):
         import math
 
-        from . import replay
+        from snake_glider_sim.ros import rerun_log
 
         if self.rec is None or not all(math.isfinite(v) for v in (
                 msg.goal_heading, msg.heading_error)):
             return  # (before the first state, or a status no viewer can draw)
-        replay.log_heading_status(self.rec, msg, self.trail.heading)
+        rerun_log.log_heading_status(self.rec, msg, self.trail.heading)
 
     def close(self):
         self._end_recording()
@@ -349,13 +344,18 @@ def main(argv=None):
     from rclpy.utilities import remove_ros_args
 
     argv = list(sys.argv if argv is None else argv)
+    # (before the rerun SDK is imported) no usage analytics; and none of the SDK's own
+    # (Rust) log lines, multi-line and repeated while a viewer is away: the node says what
+    # happens itself, in one line each (set RUST_LOG to see them).
+    os.environ.setdefault("RERUN_ANALYTICS", "0")
+    os.environ.setdefault("RUST_LOG", "off")
     try:
         args = parse_args(remove_ros_args(argv)[1:])
     except ViewError as exc:
         print(f"rerun_view: error: {exc}", file=sys.stderr)
         return 2
     try:
-        return common.run_node(lambda: RerunViewNode(args), argv)
+        return runtime.run_node(lambda: RerunViewNode(args), argv)
     except KeyboardInterrupt:  # a stop signal while the node was being built
         print("rerun_view: interrupted during start-up", file=sys.stderr)
         return 130
