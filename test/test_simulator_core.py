@@ -203,3 +203,23 @@ def test_a_topple_is_reported_and_the_chain_frozen():
     sim.tick_frozen()  # (the clock goes on, the state stays)
     assert sim.t == pytest.approx(t + 0.01) and np.array_equal(sim.x, x)
     assert not sim.flying()
+
+
+@pytest.mark.parametrize("integrator", ["zoh", "dopri"])
+def test_glide_offline_flies_the_core_by_default(capsys, integrator):
+    """The library's main job without ROS flies the sim node's core (zero-order hold, as a
+    lockstep glide does) unless asked for the paper's continuous feedback; its summary is
+    that run's final state."""
+    from snake_glider_sim import glide_offline
+    from snake_glider_sim.model import initial_state, lqr_controller, simulate
+    from snake_glider_sim.model.zoh import simulate_zoh
+
+    assert glide_offline.main(["--duration", "1", "--integrator", integrator]) == 0
+    out = capsys.readouterr().out
+    model = ChainModel(3)
+    ctrl = lqr_controller(model)
+    x0 = initial_state(model, ctrl.fixed_point, 30.0, 40.0, 0.02)
+    tr = simulate_zoh(model, x0, 1.0, ctrl) if integrator == "zoh" else \
+        simulate(model, x0, 1.0, controller=ctrl)
+    assert f"({integrator})" in out
+    assert f"phi = {np.degrees(tr.x[-1, 3]):.3f} deg" in out, out
