@@ -84,14 +84,17 @@ def test_drawn_geometry_matches_an_independent_computation():
 
 
 def test_rotation_quaternion_round_trip():
+    """The viewer's reading of a message's quaternion and the model's quaternion of a
+    rotation matrix (the one statement the markers use too) are inverse of each other."""
     from scipy.spatial.transform import Rotation
 
+    from snake_glider_sim.model.frames import quaternion_from_matrix
     from snake_glider_sim.ros import viz
 
     for q in Rotation.random(50, random_state=1).as_quat():
         m = viz.quaternion_matrix(*q)
         assert np.allclose(m, Rotation.from_quat(q).as_matrix())
-        back = viz.rotation_quaternion(m)
+        back = quaternion_from_matrix(m)
         assert np.allclose(Rotation.from_quat(back).as_matrix(), m, atol=1e-12)
 
 

@@ -25,12 +25,12 @@ from __future__ import annotations
 import math
 import sys
 
+from geometry_msgs.msg import Point
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from snake_glider_sim.model.frames import quaternion_from_matrix
 from snake_glider_sim.ros import cdr, names, parameters, runtime, viz
-
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-
-from geometry_msgs.msg import Point  # noqa: E402
 
 STATE_TOPIC = names.STATE_TOPIC
 MARKERS_TOPIC = "markers"
@@ -97,7 +97,7 @@ def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCAL
         m = marker("links", k, Marker.CUBE, viz.VENTRAL_RGB,
                    (g["lengths"][k], viz.CHORD_M, viz.DEPTH_M))
         m.pose.position = _point(g["centres"][k])
-        x, y, z, w = viz.rotation_quaternion(g["frames"][k])
+        x, y, z, w = quaternion_from_matrix(g["frames"][k])
         m.pose.orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
     dorsal = marker("dorsal", 0, Marker.TRIANGLE_LIST, viz.DORSAL_RGB)
     for c in viz.strip_corners(g["points"], g["normal"], viz.CHORD_M,
