@@ -87,6 +87,11 @@ QUICK = {
 from .gust import GUST_DEFAULTS, GUST_QUICK, add_arguments as _gust_arguments  # noqa: E402
 
 DEFAULTS["gust"], QUICK["gust"] = dict(GUST_DEFAULTS), dict(GUST_QUICK)
+# Beyond the paper (issue 21, in progress): Floquet maps (analysis/floquet_study.py).
+from .floquet_study import (FLOQUET_DEFAULTS, FLOQUET_QUICK,  # noqa: E402
+                            add_arguments as _floquet_arguments, run_floquet)
+
+DEFAULTS["floquet"], QUICK["floquet"] = dict(FLOQUET_DEFAULTS), dict(FLOQUET_QUICK)
 
 
 def build_parser():
@@ -130,6 +135,8 @@ def build_parser():
                            help=f"phase offsets of the sine checked (default {d['phases_deg']})")
         if study == "gust":
             _gust_arguments(p)
+        if study == "floquet":
+            _floquet_arguments(p)
         if study == "heading":
             p.add_argument("--goals-deg", type=float, nargs="+",
                            help=f"goal changes from the fixed point, deg (default "
@@ -274,6 +281,7 @@ STUDIES = {
     "basin": studies.run_basin, "amplitude": studies.run_amplitude,
     "frequency": studies.run_frequency, "passive": studies.run_passive,
     "yaw-rate": steering.run_yaw_rate, "heading": steering.run_heading, "gust": gust.run_gust,
+    "floquet": run_floquet,
 }
 
 
