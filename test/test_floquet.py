@@ -216,6 +216,7 @@ def test_the_floquet_study_quick_preset(tmp_path):
     # multipliers); 2.0 Hz (a stable island of figure 8A) has an orbit: a flat spinning fall
     f24 = ~torque & (rows["frequency_hz"] == 2.4)
     assert rows["status"][f24] == 1 and np.isnan(rows["max_abs_mu"][f24])
+    assert np.isnan(rows["start_residual"][f24])
     f20 = ~torque & (rows["frequency_hz"] == 2.0)
     assert rows["status"][f20] == 0 and rows["max_abs_mu"][f20] < 1.0
     assert rows["glide_angle_deg"][f20] > 80.0

@@ -7,7 +7,8 @@ state the glide settles to (10 s from the studies' start: figure 8D's upright st
 fixed point with 2 % more velocity), its Floquet multipliers (model/periodic_orbit.py,
 model/floquet.py), and the glide along it. Along each task's cells (frequency descending for
 the gait, amplitude ascending for torque undulation) a cell whose settling run diverges or
-whose Newton fails from the settled state is shot again from the previous cell's orbit
+whose settled state is far from periodic (residual above START_RESIDUAL: Newton is not
+tried from there) or whose Newton fails is shot again from the previous cell's orbit
 (continuation), so unstable orbits are found too where they continue from stable ones.
 
 Writes ``floquet.csv`` (one row per cell, FLOQUET_COLUMNS), ``floquet.png`` (max |mu| maps,
@@ -27,7 +28,8 @@ from ..model import (ChainModel, LQRController, ModelInputError, TravellingWaveG
                      torque_undulation_controller)
 from ..model.floquet import floquet, orbit_glide, two_period_residual
 from ..model.lqr import BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT, default_weights
-from ..model.periodic_orbit import PeriodMap, find_periodic_orbit, settled_start
+from ..model.periodic_orbit import (PeriodMap, find_periodic_orbit, scaled_residual,
+                                    settled_start)
 from . import figures
 from .runner import SweepRunner
 from .tables import chunked, frange, write_rows
@@ -35,15 +37,21 @@ from .tables import chunked, frange, write_rows
 #: Relative FD step of the accuracy estimate of each cell's max |mu|.
 CHECK_STEP = 1e-3
 #: What the outcome of a cell holds (after the cell's coordinates).
-OUTCOME = ("status", "start", "settle_diverged", "iterations", "residual",
+OUTCOME = ("status", "start", "settle_diverged", "start_residual", "iterations", "residual",
            "two_period_residual", "max_abs_mu", "mu_angle_deg", "rate_1_s", "decay_time_s",
            "yaw_multiplier_error", "yaw_coupling", "step_error", "forward_speed_m_s",
            "sink_speed_m_s", "glide_angle_deg", "heading_drift_deg_s")
 #: Columns of floquet.csv: input kind (0 gait, 1 torque undulation), n, amplitude
 #: (normalised; the gait's A = pi/2 is written as 0), frequency, then OUTCOME.
 FLOQUET_COLUMNS = ("input", "n", "amplitude", "frequency_hz") + OUTCOME
-#: status: 0 converged, 1 no start (settling diverged, no neighbour), 2 Newton failed.
-STATUS = ("converged", "no start", "Newton failed")
+#: status: 0 converged, 1 no start (settling diverged, no neighbour), 2 Newton failed,
+#: 3 not settled (the settled state's residual above START_RESIDUAL, no neighbour).
+STATUS = ("converged", "no start", "Newton failed", "not settled")
+#: Largest residual of the settled state from which Newton is tried (one trajectory decides).
+#: A heuristic cut: the passive glides that wander change by 0.3..13 per period after 20-30 s,
+#: and Newton failed from there (n = 16 at 2 Hz: > 6 min); n = 3 at 2 Hz starts at 0.12 and
+#: converges.
+START_RESIDUAL = 0.2
 
 FLOQUET_DEFAULTS = {"links": (3, 20, 1), "frequencies_hz": (0.8, 2.5, 0.1), "n": [3, 4],
                     "amplitudes": (0.0, 1.0, 0.1), "torque_frequencies_hz": (1.0, 2.2, 0.2)}
@@ -70,14 +78,18 @@ def _cell(pmap, previous):
     row = dict.fromkeys(OUTCOME, np.nan)
     z0, settle_div = settled_start(pmap)
     row["settle_diverged"] = float(settle_div)
-    orbit, how = None, 0
+    orbit, how, status = None, 0, 1
     if not settle_div:
-        orbit = find_periodic_orbit(pmap, z0)
+        img, _, div = pmap(z0[None, :])
+        row["start_residual"] = np.inf if div[0] else scaled_residual(pmap, z0, img[0])
+        status = 3
+        if row["start_residual"] < START_RESIDUAL:
+            orbit = find_periodic_orbit(pmap, z0)
     if (orbit is None or not orbit.converged) and previous is not None:
         orbit, how = find_periodic_orbit(pmap, previous), 1
     row["start"] = how
     if orbit is None:
-        row["status"] = 1
+        row["status"] = status
         return row, None
     row["iterations"] = len(orbit.residuals) - 1
     row["residual"] = orbit.residual
@@ -207,7 +219,8 @@ def _summary(c):
         stable = m & ok & (c["max_abs_mu"] < 1.0)
         lines.append(f"{label}: {int(m.sum())} cells; orbit found in {int((m & ok).sum())} "
                      f"({int((m & ok & (c['start'] == 1)).sum())} by continuation), no start "
-                     f"in {int((m & (c['status'] == 1)).sum())}, Newton failed in "
+                     f"in {int((m & (c['status'] == 1)).sum())}, not settled in "
+                     f"{int((m & (c['status'] == 3)).sum())}, Newton failed in "
                      f"{int((m & (c['status'] == 2)).sum())}; |mu| < 1 in {int(stable.sum())}")
         if (m & ok).any():
             lines.append(f"  largest residual {np.nanmax(c['residual'][m & ok]):.1e}, two-period "
