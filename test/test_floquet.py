@@ -233,3 +233,10 @@ def test_the_floquet_study_quick_preset(tmp_path):
     f = rows["frequency_hz"][lqr][0]
     assert rows["max_abs_mu"][lqr][0] == pytest.approx(np.exp(poles.real.max() / f), abs=1e-6)
     assert rows["rate_1_s"][lqr][0] == pytest.approx(poles.real.max(), abs=1e-5)
+    # a re-run resumes every chunk; one process computes the same bytes as two
+    assert main(["floquet", "--quick", "--output", str(out), "--no-progress"]) == 0
+    assert "0 of 2 chunks computed" in (out / "floquet_summary.txt").read_text()
+    one = tmp_path / "one"
+    assert main(["floquet", "--quick", "--output", str(one), "--no-progress",
+                 "--workers", "1"]) == 0
+    assert (one / "floquet.csv").read_bytes() == (out / "floquet.csv").read_bytes()
