@@ -257,7 +257,8 @@ def _figure(path, c):
     panels = [(0, None, "passive gait: n x f")] + [
         (1, n, f"torque undulation n = {int(n)}: A x f")
         for n in np.unique(c["n"][c["input"] == 1])]
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.2), squeeze=False)
+    fig.subplots_adjust(wspace=0.45)
     for ax, (kind, n, title) in zip(axes[0], panels):
         m = (c["input"] == kind) & ((c["n"] == n) if n is not None else True)
         ykey = "n" if kind == 0 else "amplitude"
