@@ -12,46 +12,24 @@ tried from there) or whose Newton fails is shot again from the previous cell's o
 (continuation), so unstable orbits are found too where they continue from stable ones.
 
 Writes ``floquet.csv`` (one row per cell, FLOQUET_COLUMNS), ``floquet.png`` (max |mu| maps,
-the |mu| = 1 contour) and ``floquet_summary.txt``. Tasks run through a
-:class:`~.runner.SweepRunner` (local pool, Dask, resume) by :class:`FloquetRunner`, which
-evaluates this study's kind with its own function (runner.py is not changed).
+the |mu| = 1 contour) and ``floquet_summary.txt``. Tasks run through the studies'
+:class:`~.runner.SweepRunner` (local pool, Dask, resume); a cell is
+:func:`.floquet_cases.evaluate_floquet`.
 """
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 
 import numpy as np
 
-from ..model import (ChainModel, LQRController, ModelInputError, TravellingWaveGait,
-                     torque_undulation_controller)
-from ..model.floquet import floquet, orbit_glide, two_period_residual
-from ..model.lqr import BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT, default_weights
-from ..model.periodic_orbit import (PeriodMap, find_periodic_orbit, scaled_residual,
-                                    settled_start)
+from ..model.lqr import BRYSON_MAX_TORQUE, DEFAULT_MAX_UNDULATION_EFFORT
 from . import figures
-from .runner import SweepRunner
+from .floquet_cases import OUTCOME, STATUS
 from .tables import chunked, frange, write_rows
 
-#: Relative FD step of the accuracy estimate of each cell's max |mu|.
-CHECK_STEP = 1e-3
-#: What the outcome of a cell holds (after the cell's coordinates).
-OUTCOME = ("status", "start", "settle_diverged", "start_residual", "iterations", "residual",
-           "two_period_residual", "max_abs_mu", "mu_angle_deg", "rate_1_s", "decay_time_s",
-           "yaw_multiplier_error", "yaw_coupling", "step_error", "forward_speed_m_s",
-           "sink_speed_m_s", "glide_angle_deg", "heading_drift_deg_s")
 #: Columns of floquet.csv: input kind (0 gait, 1 torque undulation), n, amplitude
 #: (normalised; the gait's A = pi/2 is written as 0), frequency, then OUTCOME.
 FLOQUET_COLUMNS = ("input", "n", "amplitude", "frequency_hz") + OUTCOME
-#: status: 0 converged, 1 no start (settling diverged, no neighbour), 2 Newton failed,
-#: 3 not settled (the settled state's residual above START_RESIDUAL, no neighbour).
-STATUS = ("converged", "no start", "Newton failed", "not settled")
-#: Largest residual of the settled state from which Newton is tried (one trajectory decides).
-#: A heuristic cut: the passive glides that wander change by 0.3..13 per period after 20-30 s,
-#: and Newton failed from there (n = 16 at 2 Hz: > 6 min); n = 3 at 2 Hz starts at 0.12 and
-#: converges.
-START_RESIDUAL = 0.2
 
 FLOQUET_DEFAULTS = {"links": (3, 20, 1), "frequencies_hz": (0.8, 2.5, 0.1), "n": [3, 4],
                     "amplitudes": (0.0, 1.0, 0.1), "torque_frequencies_hz": (1.0, 2.2, 0.2)}
@@ -73,105 +51,6 @@ def add_arguments(p):
                    help=f"Bryson torque of the LQR, N m (default {BRYSON_MAX_TORQUE:g})")
 
 
-def _cell(pmap, previous):
-    """One cell: (outcome row, orbit or None)."""
-    row = dict.fromkeys(OUTCOME, np.nan)
-    z0, settle_div = settled_start(pmap)
-    row["settle_diverged"] = float(settle_div)
-    orbit, how, status = None, 0, 1
-    if not settle_div:
-        img, _, div = pmap(z0[None, :])
-        row["start_residual"] = np.inf if div[0] else scaled_residual(pmap, z0, img[0])
-        status = 3
-        if row["start_residual"] < START_RESIDUAL:
-            orbit = find_periodic_orbit(pmap, z0)
-    if (orbit is None or not orbit.converged) and previous is not None:
-        orbit, how = find_periodic_orbit(pmap, previous), 1
-    row["start"] = how
-    if orbit is None:
-        row["status"] = status
-        return row, None
-    row["iterations"] = len(orbit.residuals) - 1
-    row["residual"] = orbit.residual
-    if not orbit.converged:
-        row["status"] = 2
-        return row, None
-    row["status"] = 0
-    res = floquet(pmap, orbit.monodromy, check_step=CHECK_STEP)
-    mu = res.multipliers[0]
-    row.update(two_period_residual=two_period_residual(pmap, orbit), max_abs_mu=res.max_abs,
-               mu_angle_deg=float(np.degrees(np.angle(mu))), rate_1_s=res.rate_1_s,
-               decay_time_s=res.decay_time_s,
-               yaw_multiplier_error=abs(res.yaw_multiplier - 1.0),
-               yaw_coupling=res.yaw_coupling, step_error=res.step_error)
-    try:
-        g = orbit_glide(pmap, orbit)
-        row.update(forward_speed_m_s=g.forward_speed_m_s, sink_speed_m_s=g.sink_speed_m_s,
-                   glide_angle_deg=g.glide_angle_deg, heading_drift_deg_s=g.heading_drift_deg_s)
-    except ModelInputError:
-        pass
-    return row, orbit.reduced
-
-
-def evaluate_floquet(task, single_thread=True):
-    """Outcome rows (k, len(OUTCOME)) of one task: a gait n with its frequencies, or a
-    torque (n, f) with its amplitudes."""
-    if single_thread:
-        import numba
-
-        numba.set_num_threads(1)
-    n = int(task["n"])
-    model = ChainModel(n)
-    rows, previous = [], None
-    if task["kind"] == "floquet_gait":
-        for f in task["frequencies_hz"]:
-            pmap = PeriodMap(model, gait=TravellingWaveGait(n, f))
-            row, previous = _cell(pmap, previous)
-            rows.append([row[k] for k in OUTCOME])
-    else:
-        Q, R = default_weights(model, max_torque=float(task["lqr_max_torque"]))
-        base = torque_undulation_controller(model, amplitude=0.0, Q=Q, R=R,
-                                            max_effort=float(task["max_effort"]))
-        for a in task["amplitudes"]:   # the same LQR design for every amplitude
-            ctrl = LQRController(model, base.fixed_point, base.K, base.A, base.B, Q, R,
-                                 amplitude=a, frequency_hz=task["frequency_hz"],
-                                 max_effort=base.max_effort)
-            row, previous = _cell(PeriodMap(model, controller=ctrl), previous)
-            rows.append([row[k] for k in OUTCOME])
-    return np.array(rows, dtype=float)
-
-
-class FloquetRunner(SweepRunner):
-    """A SweepRunner (cache, resume, progress) that evaluates this study's tasks."""
-
-    @classmethod
-    def like(cls, runner):
-        """A FloquetRunner with ``runner``'s cache, workers, scheduler and progress."""
-        return cls(runner.cache_dir, workers=runner.workers, scheduler=runner.scheduler,
-                   progress=runner.progress)
-
-    def _execute(self, tasks, todo):
-        if not todo:
-            return
-        if self.scheduler:
-            from distributed import as_completed as dask_completed
-
-            with self._client() as client:
-                futures = {client.submit(evaluate_floquet, tasks[i], True, pure=False): i
-                           for i in todo}
-                for fut in dask_completed(futures):
-                    yield futures[fut], fut.result()
-            return
-        if self.workers == 1:
-            for i in todo:
-                yield i, evaluate_floquet(tasks[i], single_thread=False)
-            return
-        with ProcessPoolExecutor(self.workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(evaluate_floquet, tasks[i], True): i for i in todo}
-            for fut in as_completed(futures):
-                yield futures[fut], fut.result()
-
-
 def _tasks(opts):
     links = [int(v) for v in frange(opts.links)]
     freqs = sorted(frange(opts.frequencies_hz).tolist(), reverse=True)
@@ -189,10 +68,7 @@ def _tasks(opts):
 def run_floquet(opts, runner):
     """The study (module docstring); returns the summary lines."""
     gait_tasks, torque_tasks = _tasks(opts)
-    fr = FloquetRunner.like(runner)
-    results = fr.run(gait_tasks + torque_tasks, desc="floquet")
-    runner.computed += fr.computed
-    runner.total += fr.total
+    results = runner.run(gait_tasks + torque_tasks, desc="floquet")
     rows = []
     for task, res in zip(gait_tasks + torque_tasks, results):
         if task["kind"] == "floquet_gait":
