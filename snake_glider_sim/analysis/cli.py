@@ -2,8 +2,9 @@
 
 Studies: fixed-point (figure 3A/B and the table), response (figure 3C-F), basin (figure 4),
 amplitude (figure 5), frequency (figures 6 and 7), passive (figure 8A, 8C-F); beyond the
-paper (issue 13, STUDIES.md): yaw-rate (mean yaw drift of torque undulation) and heading
-(steering by switched undulation, and by a yaw term in the LQR). Each writes
+paper (STUDIES.md): yaw-rate (mean yaw drift of torque undulation), heading (steering by
+switched undulation, and by a yaw term in the LQR), gust (gust rejection) and floquet (the
+undulating glide's periodic orbits and their Floquet multipliers; in progress). Each writes
 ``<output>/<study>.csv`` (raw rows), ``<output>/<study>.png`` and
 ``<output>/<study>_summary.txt`` (also printed). Grids default to the paper's; ``--quick``
 selects a coarse preset (what the tests run). Sweeps run on all local cores, or on a Dask
