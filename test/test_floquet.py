@@ -199,8 +199,34 @@ def test_bad_input_is_refused():
         pmap(np.full((1, 12), np.nan))
 
 
+def test_the_closest_return_is_a_start_whose_residual_the_map_confirms(torque3):
+    from snake_glider_sim.model.close_return import close_return_start
+
+    # a glide that settles: the closest return is at the end, as periodic as the sampling
+    # run's tolerance (1e-9) allows, and the path glide angle is the orbit's
+    pmap, orbit, _ = torque3
+    cr = close_return_start(pmap)
+    assert not cr.diverged and cr.time_s > 15.0 and cr.residual < 1e-7
+    assert np.max(np.abs(cr.z - orbit.reduced) / pmap.scale(orbit.reduced)) < 1e-7
+    assert cr.path_glide_angle_deg == pytest.approx(orbit_glide(pmap, orbit).glide_angle_deg,
+                                                    abs=0.05)
+    # a glide that wanders: the sample after the closest return is its one-period image
+    # (the tight map from the same state gives the same residual)
+    gait = PeriodMap(ChainModel(3), gait=TravellingWaveGait(3, 2.4))
+    cr = close_return_start(gait)
+    img, _, div = gait(cr.z[None, :])
+    assert cr.residual > 0.2 and not div[0]
+    assert scaled_residual(gait, cr.z, img[0]) == pytest.approx(cr.residual, rel=1e-3)
+    assert 5.0 <= cr.time_s < cr.end_s and cr.peak_tilt_deg < 80.0
+    with pytest.raises(ModelInputError, match="duration_s"):
+        close_return_start(gait, duration_s=5.5)
+    with pytest.raises(ModelInputError, match="x0"):
+        close_return_start(gait, x0=np.zeros(3))
+
+
 def test_the_floquet_study_quick_preset(tmp_path):
     from snake_glider_sim.analysis.cli import main
+    from snake_glider_sim.analysis.floquet_cases import START_RESIDUAL
     from snake_glider_sim.analysis.floquet_study import FLOQUET_COLUMNS
     from snake_glider_sim.analysis.tables import read_rows
 
@@ -212,19 +238,28 @@ def test_the_floquet_study_quick_preset(tmp_path):
     assert "orbit found" in (out / "floquet_summary.txt").read_text()
     torque = rows["input"] == 1
     assert np.all(rows["status"][torque] == 0), rows["status"]
-    # the passive n = 3 cells: 2.4 Hz diverges while settling (no start: reported, no
-    # multipliers); 2.0 Hz (a stable island of figure 8A) has an orbit: a flat spinning fall
+    # the passive n = 3 cells: 2.4 Hz reaches 80 deg in the 20 s sampling run, and its
+    # closest return before that is far from periodic (not settled: reported, no
+    # multipliers), yet the paper's 15 s criterion calls it stable (figure 8A's island);
+    # 2.0 Hz (another island) has an orbit: a flat spinning fall
     f24 = ~torque & (rows["frequency_hz"] == 2.4)
-    assert rows["status"][f24] == 1 and np.isnan(rows["max_abs_mu"][f24])
-    assert np.isnan(rows["start_residual"][f24])
+    assert rows["status"][f24] == 3 and np.isnan(rows["max_abs_mu"][f24])
+    assert rows["settle_diverged"][f24] == 1 and rows["start_residual"][f24] > START_RESIDUAL
+    assert rows["basin_fraction"][f24] == 1
     f20 = ~torque & (rows["frequency_hz"] == 2.0)
     assert rows["status"][f20] == 0 and rows["max_abs_mu"][f20] < 1.0
-    assert rows["glide_angle_deg"][f20] > 80.0
+    assert rows["glide_angle_deg"][f20] > 80.0 and rows["basin_fraction"][f20] == 1
+    # the LQR's basin (nine starts of figures 3-7) holds the stable torque orbits
+    assert np.all(rows["basin_fraction"][torque] == 1)
     ok = rows["status"] == 0
     assert np.all(rows["residual"][ok] < NEWTON_TOL)
     assert np.all(rows["two_period_residual"][ok] < TWO_PERIOD_TOL)
     assert np.all(rows["yaw_multiplier_error"][ok] < YAW_TOL)
     assert np.all(rows["step_error"][ok] < STEP_TOL)
+    # item 4 at every orbit: the simulated decay is the predicted one within its tolerance
+    err = np.abs(rows["simulated_log_mu"][ok] - np.log(rows["max_abs_mu"][ok]))
+    assert np.all(err <= rows["decay_tolerance"][ok]), (err, rows["decay_tolerance"][ok])
+    assert np.all(rows["decay_tolerance"][ok] < 0.05 * np.abs(np.log(rows["max_abs_mu"][ok])))
     # amplitude 0: the orbit is the LQR's fixed point, max |mu| = exp(max Re(lambda) T)
     model = ChainModel(3)
     poles = torque_undulation_controller(model, amplitude=0.0).closed_loop_poles

@@ -2,6 +2,13 @@
 periodic orbits and multipliers (evaluate_floquet), run by the studies' one
 :class:`~.runner.SweepRunner` (local pool, Dask, resume) like every other kind.
 
+Newton starts from the glide's closest return (model/close_return.py: the whole-period
+sample of a 20 s run nearest to periodic after 5 s). Each cell also holds the brute-force
+verdict of the paper's criterion on the same input (``basin_fraction``: of the starts of
+figure 8A -- one, figure 8D's upright start -- or of figures 3-7 -- the fixed point with
+2 % more velocity and phi_i, psi_i in {-10, 0, 10} deg, nine -- the share that stays below
+80 deg for 15 s, analysis/cells.py), for the comparison of item 4.
+
 Along each task's cells (frequency descending for the gait, amplitude ascending for torque
 undulation) a cell whose settling run diverges or whose settled state is far from periodic
 (residual above START_RESIDUAL: Newton is not tried from there) or whose Newton fails is
@@ -14,41 +21,47 @@ import numpy as np
 
 from ..model import (ChainModel, LQRController, ModelInputError, TravellingWaveGait,
                      torque_undulation_controller)
-from ..model.floquet import floquet, orbit_glide, two_period_residual
+from ..model.close_return import close_return_start
+from ..model.floquet import (DECAY_AMPLITUDE, decay_tolerance, floquet, measured_decay,
+                             orbit_glide, two_period_residual)
 from ..model.lqr import default_weights
-from ..model.periodic_orbit import (PeriodMap, find_periodic_orbit, scaled_residual,
-                                    settled_start)
+from ..model.periodic_orbit import PeriodMap, find_periodic_orbit
+from .cells import grid_cells, kinematic_undulation_outcomes, torque_undulation_outcomes
 
 
 #: Relative FD step of the accuracy estimate of each cell's max |mu|.
 CHECK_STEP = 1e-3
 #: What the outcome of a cell holds (after the cell's coordinates).
-OUTCOME = ("status", "start", "settle_diverged", "start_residual", "iterations", "residual",
+OUTCOME = ("status", "start", "settle_diverged", "start_residual", "start_time_s",
+           "peak_tilt_deg", "path_glide_angle_deg", "basin_fraction", "iterations", "residual",
            "two_period_residual", "max_abs_mu", "mu_angle_deg", "rate_1_s", "decay_time_s",
            "yaw_multiplier_error", "yaw_coupling", "step_error", "forward_speed_m_s",
-           "sink_speed_m_s", "glide_angle_deg", "heading_drift_deg_s")
+           "sink_speed_m_s", "glide_angle_deg", "heading_drift_deg_s", "simulated_log_mu",
+           "decay_tolerance")
 #: status: 0 converged, 1 no start (settling diverged, no neighbour), 2 Newton failed,
-#: 3 not settled (the settled state's residual above START_RESIDUAL, no neighbour).
+#: 3 not settled (the closest return's residual above START_RESIDUAL, no neighbour).
 STATUS = ("converged", "no start", "Newton failed", "not settled")
-#: Largest residual of the settled state from which Newton is tried (one trajectory decides).
-#: A heuristic cut: the passive glides that wander change by 0.3..13 per period after 20-30 s,
-#: and Newton failed from there (n = 16 at 2 Hz: > 6 min); n = 3 at 2 Hz starts at 0.12 and
-#: converges.
+#: Largest residual of the closest return from which Newton is tried. A heuristic cut: the
+#: passive glides that wander change by 0.3..13 per period after 20-30 s, and Newton failed
+#: from there (n = 16 at 2 Hz: > 6 min from 0.39, line search stuck at 3e-3); n = 3 at 2 Hz
+#: starts at 0.12 and converges.
 START_RESIDUAL = 0.2
+#: phi_i and psi_i of the torque cells' brute-force starts, deg (figures 3-7's start).
+BASIN_STARTS_DEG = (-10.0, 0.0, 10.0)
 
 
 def _cell(pmap, previous):
     """One cell: (outcome row, orbit or None)."""
     row = dict.fromkeys(OUTCOME, np.nan)
-    z0, settle_div = settled_start(pmap)
-    row["settle_diverged"] = float(settle_div)
+    cr = close_return_start(pmap)
+    row.update(settle_diverged=float(cr.diverged), start_residual=cr.residual,
+               start_time_s=cr.time_s, peak_tilt_deg=cr.peak_tilt_deg,
+               path_glide_angle_deg=cr.path_glide_angle_deg)
     orbit, how, status = None, 0, 1
-    if not settle_div:
-        img, _, div = pmap(z0[None, :])
-        row["start_residual"] = np.inf if div[0] else scaled_residual(pmap, z0, img[0])
+    if cr.z is not None:
         status = 3
-        if row["start_residual"] < START_RESIDUAL:
-            orbit = find_periodic_orbit(pmap, z0)
+        if cr.residual < START_RESIDUAL:
+            orbit = find_periodic_orbit(pmap, cr.z)
     if (orbit is None or not orbit.converged) and previous is not None:
         orbit, how = find_periodic_orbit(pmap, previous), 1
     row["start"] = how
@@ -69,6 +82,17 @@ def _cell(pmap, previous):
                yaw_multiplier_error=abs(res.yaw_multiplier - 1.0),
                yaw_coupling=res.yaw_coupling, step_error=res.step_error)
     try:
+        # Item 4 at every orbit: a perturbation along the dominant eigenvector, flown with
+        # the full model, decays (grows) at the predicted ln|mu| per period (the halved
+        # amplitude's fit, within decay_tolerance: test_floquet's check).
+        full = measured_decay(pmap, orbit, res)
+        half = measured_decay(pmap, orbit, res, amplitude=DECAY_AMPLITUDE / 2,
+                              periods=full.periods)
+        row.update(simulated_log_mu=half.log_multiplier,
+                   decay_tolerance=decay_tolerance(full, half, res))
+    except ModelInputError:
+        pass
+    try:
         g = orbit_glide(pmap, orbit)
         row.update(forward_speed_m_s=g.forward_speed_m_s, sink_speed_m_s=g.sink_speed_m_s,
                    glide_angle_deg=g.glide_angle_deg, heading_drift_deg_s=g.heading_drift_deg_s)
@@ -88,18 +112,24 @@ def evaluate_floquet(task, single_thread=True):
     model = ChainModel(n)
     rows, previous = [], None
     if task["kind"] == "floquet_gait":
-        for f in task["frequencies_hz"]:
+        basin = kinematic_undulation_outcomes(n, task["frequencies_hz"])[:, 0] == 0
+        for f, b in zip(task["frequencies_hz"], basin):
             pmap = PeriodMap(model, gait=TravellingWaveGait(n, f))
             row, previous = _cell(pmap, previous)
+            row["basin_fraction"] = float(b)
             rows.append([row[k] for k in OUTCOME])
     else:
         Q, R = default_weights(model, max_torque=float(task["lqr_max_torque"]))
         base = torque_undulation_controller(model, amplitude=0.0, Q=Q, R=R,
                                             max_effort=float(task["max_effort"]))
+        cells = grid_cells(BASIN_STARTS_DEG, BASIN_STARTS_DEG, task["amplitudes"],
+                           [task["frequency_hz"]])
+        stays = torque_undulation_outcomes(model, base, cells)[:, 0] == 0
         for a in task["amplitudes"]:   # the same LQR design for every amplitude
             ctrl = LQRController(model, base.fixed_point, base.K, base.A, base.B, Q, R,
                                  amplitude=a, frequency_hz=task["frequency_hz"],
                                  max_effort=base.max_effort)
             row, previous = _cell(PeriodMap(model, controller=ctrl), previous)
+            row["basin_fraction"] = float(np.mean(stays[cells[:, 2] == a]))
             rows.append([row[k] for k in OUTCOME])
     return np.array(rows, dtype=float)

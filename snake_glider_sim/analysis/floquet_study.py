@@ -85,14 +85,25 @@ def run_floquet(opts, runner):
     return lines
 
 
+#: Verdicts of a cell (rows of the comparison with the brute-force basins).
+VERDICTS = ("stable orbit", "unstable orbit", "no orbit found")
+
+
+def verdict(c):
+    """0 stable orbit (max |mu| < 1), 1 unstable orbit, 2 no orbit found, per cell."""
+    ok = c["status"] == 0
+    return np.where(ok & (c["max_abs_mu"] < 1.0), 0, np.where(ok, 1, 2))
+
+
 def _summary(c):
     lines = []
     ok = c["status"] == 0
+    v = verdict(c)
     for kind, label in ((0, "passive gait"), (1, "torque undulation")):
         m = c["input"] == kind
         if not m.any():
             continue
-        stable = m & ok & (c["max_abs_mu"] < 1.0)
+        stable = m & (v == 0)
         lines.append(f"{label}: {int(m.sum())} cells; orbit found in {int((m & ok).sum())} "
                      f"({int((m & ok & (c['start'] == 1)).sum())} by continuation), no start "
                      f"in {int((m & (c['status'] == 1)).sum())}, not settled in "
@@ -104,53 +115,149 @@ def _summary(c):
                          f"|mu_yaw - 1| {np.nanmax(c['yaw_multiplier_error'][m & ok]):.1e}, "
                          f"FD step error of max |mu| "
                          f"{np.nanmax(c['step_error'][m & ok]):.1e}")
-        agree = m & ok & ((c["max_abs_mu"] < 1.0) == (c["settle_diverged"] == 0))
-        lines.append(f"  stable orbit <=> the start's 10 s settling run did not diverge: "
-                     f"{int(agree.sum())} of {int((m & ok).sum())} cells")
+        lines += _decay_check(c, m & ok)
+        lines += _comparison(c, m, v)
         for n in np.unique(c["n"][m]):
             k = m & (c["n"] == n)
             cells = ", ".join(_cell_text(c, i) for i in np.flatnonzero(k))
             lines.append(f"  n = {int(n)}: {cells}")
-        if stable.any():
-            best = np.flatnonzero(stable)[np.nanargmin(c["glide_angle_deg"][stable])]
-            amp = "" if kind == 0 else f"amplitude {c['amplitude'][best]:g}, "
-            lines.append(f"  shallowest stable glide: n = {int(c['n'][best])}, {amp}"
-                         f"{c['frequency_hz'][best]:g} Hz: {c['glide_angle_deg'][best]:.2f} deg")
+        lines += _farthest(c, m, stable, kind)
     return lines
 
 
-def _cell_text(c, i):
-    what = f"{c['frequency_hz'][i]:g} Hz" if c["input"][i] == 0 else \
+def _decay_check(c, k):
+    """Item 4 at every orbit: simulated against predicted ln|mu| per period."""
+    have = k & np.isfinite(c["simulated_log_mu"])
+    if not have.any():
+        return []
+    err = np.abs(c["simulated_log_mu"] - np.log(c["max_abs_mu"]))
+    bad = np.flatnonzero(have & (err > c["decay_tolerance"]))
+    return [f"  predicted vs simulated decay of a perturbation along the dominant eigenvector "
+            f"(ln|mu| per period): within the tolerance at {int(have.sum()) - bad.size} of "
+            f"{int(have.sum())} orbits, largest |difference| {np.max(err[have]):.1e} "
+            f"(largest tolerance {np.max(c['decay_tolerance'][have]):.1e})"
+            + ("; outside: " + ", ".join(f"n = {int(c['n'][i])} {_what(c, i)} {err[i]:.1e} > "
+                                         f"{c['decay_tolerance'][i]:.1e}" for i in bad)
+               if bad.size else "")]
+
+
+def _comparison(c, m, v):
+    """Item 4: the Floquet verdict against the brute-force basin, per cell."""
+    b = c["basin_fraction"]
+    cols = (("all starts stay", b == 1.0), ("some", (b > 0.0) & (b < 1.0)), ("none", b == 0.0))
+    lines = ["  Floquet verdict x brute force (share of the paper's starts below 80 deg for "
+             "15 s): " + "; ".join(
+                 f"{name}: " + ", ".join(f"{int((m & (v == k) & sel).sum())} {cname}"
+                                         for cname, sel in cols)
+                 for k, name in enumerate(VERDICTS))]
+    stay = m & (b == 1.0)
+    for label, sel in (("basin all-stay", stay), ("basin not all-stay", m & ~stay)):
+        r = c["start_residual"][sel]
+        r = r[np.isfinite(r)]
+        if r.size:
+            lines.append(f"  closest-return residual, {label} cells: median {np.median(r):.3g}"
+                         f" (quartiles {np.percentile(r, 25):.3g} .. {np.percentile(r, 75):.3g}"
+                         f", {r.size} cells)")
+    odd = np.flatnonzero(m & (((v == 0) & (b < 1.0)) | ((v == 1) & (b > 0.0))))
+    if odd.size:
+        lines.append("  disagreements (stable orbit, a start leaves; unstable orbit, a start "
+                     "stays): " + ", ".join(
+                         f"n = {int(c['n'][i])} {_what(c, i)} |mu| {c['max_abs_mu'][i]:.3f} "
+                         f"basin {b[i]:.2f}" for i in odd))
+    return lines
+
+
+def _farthest(c, m, stable, kind):
+    """Item 5: the shallowest stable glide, and what stability costs against the LQR's."""
+    lines = []
+    if stable.any():
+        best = np.flatnonzero(stable)[np.nanargmin(c["glide_angle_deg"][stable])]
+        lines.append(f"  shallowest stable glide: n = {int(c['n'][best])}, {_what(c, best)}: "
+                     f"{c['glide_angle_deg'][best]:.2f} deg (forward "
+                     f"{c['forward_speed_m_s'][best]:.2f} m/s, sink "
+                     f"{c['sink_speed_m_s'][best]:.2f} m/s, max |mu| "
+                     f"{c['max_abs_mu'][best]:.3f})")
+        fixed = stable & (c["amplitude"] == 0.0) & (c["input"] == 1)
+        for n in np.unique(c["n"][stable]):
+            k = stable & (c["n"] == n)
+            i = np.flatnonzero(k)[np.nanargmin(c["glide_angle_deg"][k])]
+            f = fixed & (c["n"] == n)
+            ref = (f" (the LQR fixed point: {np.nanmin(c['glide_angle_deg'][f]):.2f} deg)"
+                   if f.any() else "")
+            lines.append(f"    n = {int(n)}: {_what(c, i)} {c['glide_angle_deg'][i]:.2f} deg"
+                         f"{ref}")
+    if kind == 0:
+        k = m & (c["basin_fraction"] == 1.0) & np.isfinite(c["path_glide_angle_deg"])
+        if k.any():
+            i = np.flatnonzero(k)[np.nanargmin(c["path_glide_angle_deg"][k])]
+            lines.append(f"  shallowest brute-force-stable passive glide (no orbit needed; path "
+                         f"of the centre of mass over 5..20 s): n = {int(c['n'][i])}, "
+                         f"{_what(c, i)}: {c['path_glide_angle_deg'][i]:.2f} deg, verdict "
+                         f"{VERDICTS[int(verdict(c)[i])]}")
+    return lines
+
+
+def _what(c, i):
+    return f"{c['frequency_hz'][i]:g} Hz" if c["input"][i] == 0 else \
         f"A {c['amplitude'][i]:g} {c['frequency_hz'][i]:g} Hz"
+
+
+def _cell_text(c, i):
+    what = _what(c, i)
     if c["status"][i] != 0:
         return f"{what} {STATUS[int(c['status'][i])]}"
     return (f"{what} |mu| {c['max_abs_mu'][i]:.4f} (glide {c['glide_angle_deg'][i]:.1f} deg, "
             f"drift {c['heading_drift_deg_s'][i]:+.2f} deg/s)")
 
 
+def _grid(c, m, ykey, value):
+    xs, ys = np.unique(c["frequency_hz"][m]), np.unique(c[ykey][m])
+    grid = np.full((ys.size, xs.size), np.nan)
+    for i in np.flatnonzero(m):
+        grid[np.searchsorted(ys, c[ykey][i]), np.searchsorted(xs, c["frequency_hz"][i])] = \
+            value[i]
+    return xs, ys, grid
+
+
 def _figure(path, c):
+    """Per input (columns): max |mu|; the brute-force basin with the |mu| = 1 contour and the
+    orbits' verdicts over it; the closest-return residual (how nearly periodic)."""
     plt = figures.pyplot()
-    panels = [(0, None, "passive gait: n x f")] + [
-        (1, n, f"torque undulation n = {int(n)}: A x f")
+    panels = [(0, None, "passive gait")] + [
+        (1, n, f"torque undulation n = {int(n)}")
         for n in np.unique(c["n"][c["input"] == 1])]
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.2), squeeze=False)
-    fig.subplots_adjust(wspace=0.45)
-    for ax, (kind, n, title) in zip(axes[0], panels):
+    fig, axes = plt.subplots(3, len(panels), figsize=(5.6 * len(panels), 12.0), squeeze=False)
+    fig.subplots_adjust(wspace=0.45, hspace=0.35)
+    v = verdict(c)
+    rows = (("max_abs_mu", "max |mu| (black: no orbit)", "coolwarm", 0.0, 2.0),
+            ("basin_fraction", "brute force: share of starts below 80 deg, 15 s", "Greens",
+             0.0, 1.0),
+            ("start_residual", "log10 closest-return residual", "viridis", -10.0, 1.0))
+    for col, (kind, n, title) in enumerate(panels):
         m = (c["input"] == kind) & ((c["n"] == n) if n is not None else True)
         ykey = "n" if kind == 0 else "amplitude"
-        xs, ys = np.unique(c["frequency_hz"][m]), np.unique(c[ykey][m])
-        grid = np.full((ys.size, xs.size), np.nan)
-        for i in np.flatnonzero(m):
-            grid[np.searchsorted(ys, c[ykey][i]), np.searchsorted(xs, c["frequency_hz"][i])] = \
-                c["max_abs_mu"][i]
-        cmap = plt.get_cmap("coolwarm").with_extremes(bad="black")
-        im = ax.pcolormesh(figures._edges(xs), figures._edges(ys), grid, cmap=cmap, vmin=0.0,
-                           vmax=2.0, shading="flat")
-        if xs.size > 1 and ys.size > 1 and np.isfinite(grid).any():
-            ax.contour(xs, ys, np.nan_to_num(grid, nan=2.0), levels=[1.0], colors="k")
-        ax.set_xlabel("undulation frequency (Hz)")
-        ax.set_ylabel("number of links n" if kind == 0 else "normalised amplitude")
-        ax.set_title(title, fontsize=9)
-        fig.colorbar(im, ax=ax, label="max |mu| (black: no orbit)")
-    fig.suptitle("Floquet multipliers of the periodic orbits (|mu| = 1 contour)")
+        xs, ys, mu = _grid(c, m, ykey, c["max_abs_mu"])
+        for row, (key, label, cmap, lo, hi) in enumerate(rows):
+            ax = axes[row, col]
+            value = np.log10(c[key]) if key == "start_residual" else c[key]
+            _, _, grid = _grid(c, m, ykey, value)
+            cm = plt.get_cmap(cmap).with_extremes(bad="black")
+            im = ax.pcolormesh(figures._edges(xs), figures._edges(ys), grid, cmap=cm, vmin=lo,
+                               vmax=hi, shading="flat")
+            if xs.size > 1 and ys.size > 1 and np.isfinite(mu).any():
+                ax.contour(xs, ys, np.nan_to_num(mu, nan=2.0), levels=[1.0], colors="k")
+            if row == 1:
+                s = m & (v == 0)
+                ax.scatter(c["frequency_hz"][s], c[ykey][s], marker="o", s=14,
+                           facecolors="none", edgecolors="k", label=VERDICTS[0])
+                s = m & (v == 1)
+                ax.scatter(c["frequency_hz"][s], c[ykey][s], marker="x", s=14, c="k",
+                           label=VERDICTS[1])
+                ax.legend(fontsize=7, loc="lower left")
+            ax.set_xlabel("undulation frequency (Hz)")
+            ax.set_ylabel("number of links n" if kind == 0 else "normalised amplitude")
+            ax.set_title(f"{title}: {label}", fontsize=8)
+            fig.colorbar(im, ax=ax)
+    fig.suptitle("Floquet multipliers of the periodic orbits beside the brute-force basins "
+                 "(|mu| = 1 contour)")
     figures.save(fig, path)
