@@ -202,6 +202,33 @@ def glide_case(name, quick):
                 ready=ready, cpu=cpu_us)
 
 
+BUSY = "while True: pass"
+
+
+def glide_runs(name, quick, runs, busy):
+    """``runs`` glide cases (median by RTF reported), with one core kept busy by an
+    unrelated loop (a separate process spinning) when ``busy``."""
+    spinner = subprocess.Popen([sys.executable, "-c", BUSY]) if busy else None
+    try:
+        results = [glide_case(name, quick) for _ in range(runs)]
+    finally:
+        if spinner is not None:
+            spinner.kill()
+            spinner.wait()
+    ok = [r for r in results if r["timing"]]
+    ok.sort(key=lambda r: r["timing"]["period"])
+    median = ok[len(ok) // 2] if ok else results[0]
+    return dict(median, all_rtf=[10_000.0 / r["timing"]["period"] for r in ok])
+
+
+def floor_of(cpu, controller, cores):
+    """The lockstep period the processes' CPU implies, us: the sim and the controller run in
+    series (one waits for the other), and all of them share the cores."""
+    series = cpu.get("sim", 0.0) + cpu.get(controller, 0.0)
+    shared = sum(cpu.values()) / cores
+    return series, shared, max(series, shared)
+
+
 def bare_case(name, quick, domain=172):
     """sim + controller only (recorder off), lockstep."""
     controller, n, duration, params = CASES[name]
@@ -254,6 +281,8 @@ def realtime_case(quick, domain=173):
     cpu_us = cpu.per_period(*run_window(text), timing["periods"] if timing else 0)
     cpu_us.pop("this process (glide's monitor)", None)
     published = int(re.findall(r"published (\d+) state messages", text)[-1])
+    paced = re.findall(r"paced, (\d+) late periods caught up, (\d+) skipped", text)
+    caught_up, skipped = (int(paced[-1][0]), int(paced[-1][1])) if paced else (None, None)
     steps, status = [], []
     from mcap_ros2.decoder import DecoderFactory
 
@@ -268,7 +297,8 @@ def realtime_case(quick, domain=173):
     gaps = sum(1 for a, b in zip(running, running[1:]) if b != a + 1)
     return dict(timing=timing, cpu=cpu_us, seconds=seconds, published=published,
                 recorded=len(steps), gaps=gaps, last_status=status[-1] if status else None,
-                last_phi_psi=last_phi_psi, running=len(running))
+                last_phi_psi=last_phi_psi, running=len(running), caught_up=caught_up,
+                skipped=skipped)
 
 
 def library_case(name):
@@ -449,14 +479,19 @@ def round_trip_case(quick, domain=174):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs (a smoke run)")
+    ap.add_argument("--runs", type=int, default=3,
+                    help="glide runs per case, quiet and with a core busy (median reported)")
     args = ap.parse_args()
+    if not 1 <= args.runs <= 25:
+        ap.error(f"--runs must be 1..25, got {args.runs}")
     os.makedirs(OUT, exist_ok=True)
     load0 = os.getloadavg()
     print(f"stack benchmark on {os.cpu_count()} cores; load average at start "
           f"{load0[0]:.2f} (1 min)", flush=True)
     lib = {k: library_case(k) for k in CASES}
     rt = round_trip_case(args.quick)
-    glide = {k: glide_case(k, args.quick) for k in CASES}
+    glide = {k: glide_runs(k, args.quick, args.runs, busy=False) for k in CASES}
+    busy = {k: glide_runs(k, args.quick, args.runs, busy=True) for k in CASES}
     bare = {k: bare_case(k, args.quick) for k in CASES}
     real = realtime_case(args.quick)
     load1 = os.getloadavg()
@@ -466,21 +501,41 @@ def main():
 
     print()
     print("Lockstep, as fast as possible (100 Hz publish, 1 ms RK4 steps), RTF = sim s / wall s")
-    print("| case | glide, recorder on | recorder off | library: sim core loop | "
-          "library: compiled Dormand-Prince | glide wall time |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print(f"| case | glide, recorder on (median of {args.runs}) | the same, one core busy | "
+          "recorder off | library: sim core loop | library: compiled Dormand-Prince | "
+          "glide wall time |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for k in CASES:
-        g, b, li = glide[k], bare[k], lib[k]
-        print(f"| {k} | {rtf(g['timing']):.1f}x | {rtf(b['timing']):.1f}x | "
+        g, b, li, gb = glide[k], bare[k], lib[k], busy[k]
+        runs = " ".join(f"{v:.1f}" for v in g["all_rtf"])
+        runs_busy = " ".join(f"{v:.1f}" for v in gb["all_rtf"])
+        print(f"| {k} | {rtf(g['timing']):.1f}x ({runs}) | {rtf(gb['timing']):.1f}x "
+              f"({runs_busy}) | {rtf(b['timing']):.1f}x | "
               f"{li['rk4_rtf']:.0f}x ({li['rk4_period_us']:.0f} us/period) | "
               f"{li['dopri_rtf']:.0f}x | {g['wall']:.1f} s for {g['duration']:g} sim s "
               f"({g['status']}, {g['recorded']} messages) |")
+    print()
+    cores = os.cpu_count() or 1
+    print("Floor of the lockstep period the CPU implies, microseconds (the median glide run): "
+          f"sim + controller in series, all processes' CPU over {cores} cores; the period "
+          "cannot be shorter than the larger")
+    print("| case | sim + controller (series) | all / cores | floor | floor RTF | measured "
+          "period | measured RTF |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for label, runs in (("quiet", glide), ("one core busy", busy)):
+        for k in CASES:
+            r = runs[k]
+            if r["timing"] and r["cpu"]:
+                series, shared, floor = floor_of(r["cpu"], CASES[k][0], cores)
+                print(f"| {k}, {label} | {series:.0f} | {shared:.0f} | {floor:.0f} | "
+                      f"{10_000.0 / floor:.1f}x | {r['timing']['period']:.0f} | "
+                      f"{rtf(r['timing']):.1f}x |")
     print()
     print("Breakdown of the simulator's period, mean microseconds (rest: waiting for the "
           "command while the controller and recorder run, and the executor)")
     print("| case | integrate | build | publish | command | rest | period | p50 | p99 |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for label, runs in (("glide", glide), ("recorder off", bare)):
+    for label, runs in (("glide", glide), ("glide, core busy", busy), ("recorder off", bare)):
         for k in CASES:
             t = runs[k]["timing"]
             if t:
@@ -492,6 +547,7 @@ def main():
           "end of the run; on 2 cores a lockstep period cannot be shorter than about half the "
           "total, nor than the sim's own share plus one round trip)")
     rows = [(f"{k}, glide", glide[k]) for k in CASES] + \
+        [(f"{k}, glide, core busy", busy[k]) for k in CASES] + \
         [(f"{k}, recorder off", bare[k]) for k in CASES] + [("real time 1 kHz, n3_lqr", real)]
     for label, r in rows:
         c = r.get("cpu") or {}
@@ -518,6 +574,7 @@ def main():
         print(f"| {k} | {r['publish_us']:.0f} | {r['receive_us']:.0f} |")
     print()
     t = real["timing"]
+    # (the mean wall time between two consecutive steps: late ticks caught up count)
     wall_rate = 1e6 / t["period"] if t else float("nan")
     print(f"Real time (real_time_factor 1), 1 kHz, n = 3, LQR flying from phi_i = psi_i = 10 deg, "
           f"recorder on, {real['seconds']:g} sim s:")
@@ -526,8 +583,9 @@ def main():
           f"final status {real['last_status']}, phi/psi {real['last_phi_psi'][0]:.2f}/"
           f"{real['last_phi_psi'][1]:.2f} deg")
     if t:
-        print(f"  running periods {t['periods']}: {wall_rate:.0f} states per wall second; period "
-              f"p50 {t['p50']:.0f} us, p99 {t['p99']:.0f} us, max {t['max']:.0f} us; "
+        print(f"  running periods {t['periods']}: {wall_rate:.1f} states per wall second; late periods caught up {real['caught_up']}, skipped "
+              f"{real['skipped']}; period p50 {t['p50']:.0f} us, p99 {t['p99']:.0f} us, "
+              f"max {t['max']:.0f} us; "
               f"integrate {t['integrate']:.0f}, build {t['build']:.0f}, publish "
               f"{t['publish']:.0f}, command {t['command']:.0f} us per period")
     print()

@@ -19,6 +19,7 @@ from snake_glider_msgs.msg import ChainState, JointCommand
 from snake_glider_sim.model import ChainModel, ModelInputError
 from snake_glider_sim.model.chain import air_relative
 from snake_glider_sim.ros import cdr, names, parameters, runtime
+from snake_glider_sim.ros.hot_loop import HotLoop
 
 
 class ControllerNode(Node):
@@ -62,9 +63,15 @@ class ControllerNode(Node):
         self._decoder = None
         self._built = {}  # n -> (model, law, gait): a chain that changes n back is not rebuilt
         self.pub = self.create_publisher(JointCommand, names.COMMAND_TOPIC, 10)
-        # Raw: the size is checked before rclpy builds Python lists of a huge message.
-        self.create_subscription(ChainState, names.STATE_TOPIC,
-                                 runtime.guarded(self, self._on_raw_state), 10, raw=True)
+        # Raw: the size is checked before rclpy builds Python lists of a huge message. Taken
+        # by the node's own wait loop, not the executor's (ros/hot_loop.py: the lockstep
+        # glide's pace is set by this reception and the simulator's of the command).
+        self.hot_loop = HotLoop(self)
+        self.hot_loop.active = True
+        on_state = runtime.guarded(self, self._on_raw_state)
+        self.hot_loop.add(self.create_subscription(
+            ChainState, names.STATE_TOPIC, on_state, 10, raw=True,
+            callback_group=self.hot_loop.group), on_state)
         self.add_on_set_parameters_callback(
             runtime.guarded(self, self._on_set_parameters, parameters=True))
         if n:

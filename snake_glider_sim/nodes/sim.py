@@ -8,8 +8,9 @@ services its calls, its numbers message bytes (:mod:`ros.sim_outputs`).
 Each timer tick advances the model by one publish period (``1 / rate_hz`` of sim time, in
 fixed RK4 steps of ``step_dt`` s, one compiled call per period) and publishes the state. In
 lockstep as fast as possible (``lockstep`` with ``real_time_factor`` 0) the step is taken on
-the arrival of the command for the current state instead (a slow timer keeps the watchdog,
-the repeats while waiting and the frozen states). Like turtlesim it knows nothing of who
+the arrival of the command for the current state instead, taken by the node's own wait loop
+(:mod:`ros.hot_loop`, which every 5 ms keeps the watchdog, the repeats while waiting and the
+frozen states). Like turtlesim it knows nothing of who
 commands it: commands are held until the next one or until the watchdog fires.
 
 Topics (relative names): publishes ``state`` (snake_glider_msgs/ChainState),
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -30,7 +32,9 @@ from std_srvs.srv import Trigger
 
 from snake_glider_sim.model import ChainModel, ModelInputError, Parameters, stepper
 from snake_glider_sim.model.simulator import Simulator
-from snake_glider_sim.ros import names, parameters, runtime, sim_reports
+from snake_glider_sim.ros import names, parameters, runtime, sim_reports, sim_services
+from snake_glider_sim.ros.hot_loop import HotLoop
+from snake_glider_sim.ros.pacing import WallPacer
 from snake_glider_sim.ros.sim_commands import CommandIntake
 from snake_glider_sim.ros.sim_outputs import SimOutputs
 from snake_glider_sim.ros.sim_parameters import (NEXT_RESET, PARAMETERS, USE_SIM_TIME_REASON,
@@ -43,9 +47,6 @@ REREQUEST_S = 0.005
 #: Waiting for a (first) command: the state is published again after this many seconds, so
 #: that a newly started controller sees it.
 REPEAT_WAITING_S = 0.2
-#: Wall period of the housekeeping timer in lockstep as fast as possible (the steps themselves
-#: follow the commands): watchdog, repeats while waiting, frozen states of a stopped chain, s.
-LOCKSTEP_POLL_S = 5e-3
 #: As fast as possible without lockstep, nothing but acknowledgements paces the sim: every
 #: this many states it waits (at most ACK_WAIT_S) until its subscribers have taken them, so
 #: that a slower recorder never falls a writer history (STATE_DEPTH) behind and loses states.
@@ -54,12 +55,6 @@ ACK_WAIT_S = 1.0
 #: History depth of the state, joint_states and /clock publishers when started as fast as
 #: possible (messages; paced: 10).
 STATE_DEPTH = 1000
-#: Most publish periods one call of the step service may advance (each takes up to ~20 ms of
-#: wall time at MAX_LINKS; all other callbacks wait meanwhile). Call again for more.
-MAX_STEP_PERIODS = 1000
-#: Least wall time between two states of one step-service call, s (the whole call blocks the
-#: node anyway; ~1 ms is what a step cost before the compiled period and byte messages).
-STEP_SPACING_S = 1e-3
 
 
 class SimNode(Node):
@@ -96,11 +91,14 @@ class SimNode(Node):
         self.outputs = self.sim = None
         self.outputs = SimOutputs(self, self.cfg, depth)
         self.state_pub = self.outputs.state_pub
+        # Lockstep as fast as possible, the commands are taken by the node's own wait loop
+        # (ros/hot_loop.py), which also does the housekeeping timer's work.
+        self.hot_loop = HotLoop(self, runtime.guarded(self, self._on_timer))
         self.commands = CommandIntake(self, self._after_command)
         for srv, name, handler in ((Reset, "reset", self._on_reset),
-                                   (Trigger, "pause", self._on_pause),
-                                   (Trigger, "resume", self._on_resume),
-                                   (Step, "step", self._on_step),
+                                   (Trigger, "pause", partial(sim_services.pause, self)),
+                                   (Trigger, "resume", partial(sim_services.resume, self)),
+                                   (Step, "step", partial(sim_services.step, self)),
                                    (StartGust, "start_gust", self._on_start_gust)):
             self.create_service(srv, name, runtime.guarded(self, handler))
         self.diag_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS_TOPIC, 10)
@@ -129,6 +127,8 @@ class SimNode(Node):
         if cached is False or time.monotonic() - t0 > 5.0:
             self.get_logger().info(f"kernels ready in {time.monotonic() - t0:.1f} s")
         self._timer = None
+        # Periods taken late to keep sim time on wall time, and dropped (ros/pacing.py).
+        self.pacing = {"caught_up": 0, "skipped": 0}
         self._start_timer()
         self.get_logger().info(
             f"sim: n_links={self.sim.model.n}, {self.cfg['rate_hz']:g} Hz, "
@@ -195,15 +195,21 @@ class SimNode(Node):
     def _start_timer(self):
         if self._timer is not None:
             self.destroy_timer(self._timer)
+            self._timer = None
         period = 1.0 / self.cfg["rate_hz"]
         rtf = self.cfg["real_time_factor"]
         wall = period / rtf if rtf > 0 else 0.0  # (validate bounds it: 1e-6 s .. 1 h)
-        # Lockstep as fast as possible: a step follows each command (_after_command); the
-        # timer only keeps house.
+        # Lockstep as fast as possible: a step follows each command (_after_command), taken
+        # by the hot loop, which keeps house every hot_loop.HOUSEKEEPING_S (watchdog,
+        # repeats while waiting, frozen states of a stopped chain) in place of the timer.
         self._step_on_command = self.cfg["lockstep"] and rtf == 0
-        if self._step_on_command:
-            wall = LOCKSTEP_POLL_S
-        self._timer = self.create_timer(max(wall, 1e-5), runtime.guarded(self, self._on_timer))
+        self.hot_loop.active = self._step_on_command
+        # Paced (real_time_factor > 0): the periods due on the wall clock, late ones caught
+        # up (ros/pacing.py).
+        self.pacer = WallPacer(wall) if rtf > 0 else None
+        if not self._step_on_command:
+            self._timer = self.create_timer(max(wall, 1e-5),
+                                            runtime.guarded(self, self._on_timer))
 
     def _parameter_gusts(self, heading_rad):
         """The gusts of the gusts parameter, resolved against the initial heading."""
@@ -228,27 +234,10 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ reports
     def _console(self):
-        """Every console_period_s of wall time: what the simulator is doing, in one line (a
-        by-hand run shows it is waiting, flying or stopped, and how fast)."""
-        now, sim = time.monotonic(), self.sim
-        last = self._console_last
-        self._console_last = (now, sim.t, self.published)
-        if last is None or self.published == 0:
-            return
-        # (a reset in between: the sim time since it)
-        wall, t, published = now - last[0], sim.t - (last[1] if sim.t >= last[1] else 0.0), \
-            self.published - last[2]
-        if not sim.flying():
-            doing = sim_reports.status_word(sim.status)
-        elif self._waiting():
-            doing = (f"waiting for a controller: no command yet on {self.commands.topics()} "
-                     f"({self.cfg['command_mode']} mode)"
-                     if self.commands.last_command_wall is None else "waiting for the command "
-                     "of this state (lockstep)")
-        else:
-            doing = "flying"
-        self.get_logger().info(sim_reports.console_line(sim.t, published / wall, t / wall,
-                                                        doing))
+        """Every console_period_s of wall time: what the simulator is doing, in one line."""
+        line, self._console_last = sim_reports.console_report(self, self._console_last)
+        if line is not None:
+            self.get_logger().info(line)
 
     def _publish_diagnostics(self):
         c, sim = self.commands, self.sim
@@ -261,14 +250,21 @@ class SimNode(Node):
                   "wind_m_s": " ".join(f"{v:.3f}" for v in sim.model.wind.velocity(sim.t)),
                   "gusts": len(sim.model.wind.gusts),
                   "callback_errors": self.callback_errors,
-                  "command_lag_max_s": f"{c.lag['max_s']:.3f}"}
+                  "command_lag_max_s": f"{c.lag['max_s']:.3f}",
+                  "caught_up_periods": self.pacing["caught_up"],
+                  "skipped_periods": self.pacing["skipped"]}
         self.diag_pub.publish(sim_reports.diagnostic_array(
             self.get_fully_qualified_name(), sim.t, sim.status, sim.paused,
             c.watchdog_tripped, c.refused, self.cfg["divergence_deg"], values))
 
     # ------------------------------------------------------------------ stepping
     def _on_timer(self):
-        sim = self.sim
+        if not self._tick() and self.pacer is not None:
+            self.pacer.restart()  # (not flying on: the schedule starts again when it does)
+
+    def _tick(self):
+        """The timer's work; True when it flew (took the periods due)."""
+        sim, pacer = self.sim, self.pacer
         if not self._subscribers_ready():
             return  # nobody (or not everybody) listening yet: nothing would be recorded
         if sim.at_end():
@@ -296,7 +292,20 @@ class SimNode(Node):
         # (_after_command). A command for this state can also be here already with no step
         # taken, e.g. when real_time_factor just changed to 0 after the controller answered:
         # then the timer takes the step (nothing else would ask again).
-        self.step_and_publish()
+        if pacer is None:
+            self.step_and_publish()
+            return True
+        # Paced: every period due on the wall clock (late ticks caught up, ros/pacing.py),
+        # until the chain stops or (lockstep) waits for the next command.
+        take, skipped = pacer.due(time.monotonic())
+        self.pacing["skipped"] += skipped
+        for k in range(take):
+            if k:
+                if not self._may_step():
+                    break
+                self.pacing["caught_up"] += 1
+            self.step_and_publish()
+        return True
 
     def _waiting(self):
         return self.sim.waiting(self.commands.last_command_wall is not None)
@@ -388,6 +397,9 @@ class SimNode(Node):
         print(f"sim: published {self.published} state messages, last t = {self.sim.t:.3f} s",
               flush=True)
         print(f"sim: {self.timing.summary()}", flush=True)
+        if self.pacer is not None:
+            print(f"sim: paced, {self.pacing['caught_up']} late periods caught up, "
+                  f"{self.pacing['skipped']} skipped", flush=True)
         lag = self.commands.lag
         if lag["count"]:
             print(f"sim: commands late by mean {1e3 * lag['sum_s'] / lag['count']:.1f} ms, max "
@@ -435,51 +447,6 @@ class SimNode(Node):
                             f"({gust.duration_s:.3g} s) from t = {gust.start_s:.3f} s, direction "
                             f"({', '.join(f'{v:.3f}' for v in gust.direction)})")
         self.get_logger().info(response.message)
-        return response
-
-    def _on_pause(self, request, response):
-        self.sim.paused = True
-        response.success, response.message = True, f"paused at t = {self.sim.t:.3f} s"
-        return response
-
-    def _on_resume(self, request, response):
-        self.sim.paused = False
-        response.success, response.message = True, f"resumed at t = {self.sim.t:.3f} s"
-        return response
-
-    def _on_step(self, request, response):
-        n = request.steps
-        response.success = False
-        if not self.sim.paused:
-            response.message = "step needs a paused simulator"
-        elif n > MAX_STEP_PERIODS:
-            # One call blocks every other callback: bounded, call again for more.
-            response.message = (f"step: steps must be at most {MAX_STEP_PERIODS} per call, "
-                                f"got {n}; call again for more")
-        elif self.sim.status != stepper.RUNNING:
-            response.message = "the chain has diverged (or failed): reset first"
-        else:
-            done = 0
-            next_at = time.perf_counter()
-            while done < n:
-                # Spaced by STEP_SPACING_S of wall time: a burst of up to MAX_STEP_PERIODS
-                # states would otherwise outrun a subscriber that takes each in Python.
-                pause = next_at - time.perf_counter()
-                if pause > 0:
-                    time.sleep(pause)
-                next_at = time.perf_counter() + STEP_SPACING_S
-                stopped = self.advance(1)
-                done += 1
-                self.publish()
-                if stopped or self.sim.status != stepper.RUNNING:
-                    break
-            if done < n or self.sim.status != stepper.RUNNING:
-                what = {stepper.FAILED: "failed"}.get(self.sim.status, "diverged")
-                response.message = (f"stopped: the chain {what} after {done} of {n} steps, "
-                                    f"t = {self.sim.t:.3f} s; reset first")
-            else:
-                response.success, response.message = True, f"t = {self.sim.t:.3f} s"
-        response.step = self.sim.steps
         return response
 
 

@@ -91,7 +91,16 @@ def spin_until_shutdown(node, signals=None):
 
             install_signal_handlers(SignalHandlerOptions.ALL)
             signals.spinning = True
-        rclpy.spin(node)
+        loop = getattr(node, "hot_loop", None)
+        if loop is None:
+            rclpy.spin(node)
+        else:
+            # (the node's hot subscriptions outside the executor: ros/hot_loop.py)
+            from rclpy.executors import SingleThreadedExecutor
+
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+            loop.spin(executor)
     except (KeyboardInterrupt, Interrupted, ExternalShutdownException):
         pass
     except SystemError as exc:

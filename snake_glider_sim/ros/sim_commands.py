@@ -42,14 +42,20 @@ class CommandIntake:
         # costs (count, sum, max, over 0.1 s).
         self.lag = {"count": 0, "sum_s": 0.0, "max_s": 0.0, "over_100ms": 0}
         self._JointCommand, self._JointTrajectory = JointCommand, JointTrajectory
+        # (in the node's hot loop, ros/hot_loop.py, when it steps on commands)
+        loop = node.hot_loop
+        on_command = runtime.guarded(node, self._on_raw_commands)
         self.command_sub = node.create_subscription(
-            JointCommand, names.COMMAND_TOPIC, runtime.guarded(node, self._on_raw_commands),
-            COMMAND_DEPTH, raw=True)
+            JointCommand, names.COMMAND_TOPIC, on_command, COMMAND_DEPTH, raw=True,
+            callback_group=loop.group)
+        loop.add(self.command_sub, on_command)
         # Position mode's timed commands (ros2_control's convention): the shape ahead, which
         # the simulator samples at each period's start (CommandHold.advance).
+        on_trajectory = runtime.guarded(node, self._on_raw_trajectory)
         self.trajectory_sub = node.create_subscription(
-            JointTrajectory, names.TRAJECTORY_TOPIC,
-            runtime.guarded(node, self._on_raw_trajectory), COMMAND_DEPTH, raw=True)
+            JointTrajectory, names.TRAJECTORY_TOPIC, on_trajectory, COMMAND_DEPTH, raw=True,
+            callback_group=loop.group)
+        loop.add(self.trajectory_sub, on_trajectory)
 
     def reset(self, model):
         """A new chain: no command yet, the watchdog quiet, the largest valid messages."""

@@ -19,6 +19,32 @@ def status_word(status):
     return "paused"
 
 
+def console_report(node, last):
+    """(line or None, new ``last``): the simulator ``node``'s console line since ``last``
+    (wall time, sim time, states published at the previous line; None at the first): what
+    it is doing -- waiting, flying or stopped -- and how fast (a by-hand run shows it)."""
+    import time
+
+    now, sim = time.monotonic(), node.sim
+    new = (now, sim.t, node.published)
+    if last is None or node.published == 0:
+        return None, new
+    # (a reset in between: the sim time since it)
+    wall, t, published = now - last[0], sim.t - (last[1] if sim.t >= last[1] else 0.0), \
+        node.published - last[2]
+    commands = node.commands
+    if not sim.flying():
+        doing = status_word(sim.status)
+    elif sim.waiting(commands.last_command_wall is not None):
+        doing = (f"waiting for a controller: no command yet on {commands.topics()} "
+                 f"({node.cfg['command_mode']} mode)"
+                 if commands.last_command_wall is None else "waiting for the command "
+                 "of this state (lockstep)")
+    else:
+        doing = "flying"
+    return console_line(sim.t, published / wall, t / wall, doing), new
+
+
 def console_line(t_s, states_per_s, real_time_factor, doing):
     """The console's status line: sim time, states per wall second, real-time factor."""
     return (f"t = {t_s:.2f} s, {states_per_s:.0f} states/s, {real_time_factor:.2f}x real time, "
