@@ -316,6 +316,26 @@ class CommandEncoder:
         self._offsets = [o for o, c in zip(offsets, counts) if c]
         self._nj = nj
         self._template = bytes(w.b)
+        self.joint_names = tuple(joint_names)
+        # What decode() compares: everything but the stamp, the padding and the values.
+        self._mask = w.mask((self._sec, self._sec + 8),
+                            *[(at, at + 8 * nj) for at in self._offsets])
+        self._template_arr = np.frombuffer(self._template, np.uint8)
+
+    def decode(self, raw):
+        """(sec, nanosec, arrays) of a serialised JointCommand laid out exactly as this
+        encoder writes it (these joint names in this order, this mode, one value per joint,
+        an empty frame id), else None (deserialise it the general way)."""
+        import struct
+
+        if len(raw) != len(self._template):
+            return None
+        if not np.array_equal(np.frombuffer(raw, np.uint8)[self._mask],
+                              self._template_arr[self._mask]):
+            return None
+        sec, nanosec = struct.unpack_from("<iI", raw, self._sec)
+        return sec, nanosec, [np.frombuffer(raw, "<f8", count=self._nj, offset=at)
+                              for at in self._offsets]
 
     def encode(self, sec, nanosec, *arrays):
         """Bytes for a stamp (sec, nanosec) and the value arrays (effort; or position,

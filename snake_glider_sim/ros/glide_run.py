@@ -18,7 +18,7 @@ import os
 import time
 from dataclasses import dataclass, field
 
-from . import environment
+from . import environment, names
 from .launch import (Children, Interrupted, Progress, Signals, log_tail, log_text,
                      normalise_namespace, recorded_count, resolve_domain, ros2_run_cmd)
 
@@ -29,6 +29,8 @@ GAIT_INTERFACES = ("joint_trajectory", "joint_command")
 #: glide's first imports must load fast).
 HEADING_LAWS = ("undulation", "yaw_feedback")
 STATE_TOPIC = "state"  # relative: the namespace moves it (names.STATE_TOPIC)
+#: The node of the markers process that subscribes to the states (nodes/markers.py).
+MARKERS_READER = "markers_state_reader"
 #: What the sim logs once it is ready (before its first state).
 _SIM_READY = "sim: n_links="
 #: glide's watch on the states: reliable (it must see the last one), the newest 500 kept.
@@ -138,8 +140,9 @@ def check_arguments(controller, duration, stall_timeout_s, startup_timeout_s,
 @dataclass
 class GlidePlan:
     """What a glide starts and where it writes: ``nodes`` (name, package, executable,
-    parameters) in start order (stopped in reverse), their environment ``env`` (domain,
-    localhost DDS, ROS log folder), the bag folder and the logs folder."""
+    parameters, topic remappings or None) in start order (stopped in reverse), their
+    environment ``env`` (domain, localhost DDS, ROS log folder), the bag folder and the logs
+    folder."""
 
     bag: str
     logdir: str
@@ -168,12 +171,15 @@ def plan_glide(controller, n_links, duration, phi_deg, psi_deg, output, domain_i
     mode = "position" if controller == "kinematic_gait" else "effort"
     sim_params = {
         "n_links": n_links, "command_mode": mode, "real_time_factor": real_time_factor,
-        # recorder, controller, this monitor (and the markers node): none misses a state
+        # recorder, controller, this monitor: none misses a state (the markers node reads
+        # state_display, the sim's states at its rate: off the state topic's hot path)
         "lockstep": str(lockstep).lower(), "end_time_s": duration,
-        "min_subscribers": 4 if markers else 3,
+        "min_subscribers": 3, "display_rate_hz": float(markers_rate_hz) if markers else 0.0,
         # by name too: an onlooker (a test's watcher, rerun_view) must not make up the count
         # while the recorder is still connecting (its bag would miss the first states)
-        "wait_for_nodes": ",".join(["record", controller, "glide_monitor"]),
+        "wait_for_nodes": ",".join(["record", controller, "glide_monitor"]
+                                   + ([f"{MARKERS_READER}@{names.DISPLAY_STATE_TOPIC}"]
+                                      if markers else [])),
         "initial_condition": "passive" if controller == "kinematic_gait" else "perturbed",
         "phi_i_deg": phi_deg, "psi_i_deg": psi_deg,
     }
@@ -195,12 +201,12 @@ def plan_glide(controller, n_links, duration, phi_deg, psi_deg, output, domain_i
         rec_params["overwrite"] = "true"
     # (the markers node first, so it is stopped last: sim, controller, recorder and then
     # it; its arrays are recorded: 3D for RViz / Foxglove from the bag too)
-    nodes = [("markers", "snake_glider_sim", "markers",
-              {"rate_hz": float(markers_rate_hz)})] if markers else []
-    nodes += [("record", "snake_glider_sim", "record", rec_params),
+    nodes = [("markers", "snake_glider_sim", "markers", {"rate_hz": float(markers_rate_hz)},
+              {names.STATE_TOPIC: names.DISPLAY_STATE_TOPIC})] if markers else []
+    nodes += [("record", "snake_glider_sim", "record", rec_params, None),
               (controller, "snake_glider_control", controller,
-               {"n_links": n_links, **(controller_params or {})}),
-              ("sim", "snake_glider_sim", "sim", sim_params)]
+               {"n_links": n_links, **(controller_params or {})}, None),
+              ("sim", "snake_glider_sim", "sim", sim_params, None)]
     return GlidePlan(bag, logdir, domain, domain_source, namespace, env, nodes)
 
 
@@ -422,8 +428,8 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
     try:
         try:
             phase("starting the nodes")
-            for name, pkg, exe, params in plan.nodes:
-                children.spawn(name, ros2_run_cmd(pkg, exe, params, plan.namespace),
+            for name, pkg, exe, params, remaps in plan.nodes:
+                children.spawn(name, ros2_run_cmd(pkg, exe, params, plan.namespace, remaps),
                                os.path.join(plan.logdir, f"{name}.log"), plan.env)
                 summary["started"].append(name)
             monitor.open(plan, signals)

@@ -177,10 +177,14 @@ def log_text(path):
         return ""
 
 
-def ros2_run_cmd(package, exe, params, namespace):
+def ros2_run_cmd(package, exe, params, namespace, remaps=None):
+    """The command line of ``ros2 run package exe`` with parameters, namespace and topic
+    remappings (``{from: to}``, as ``-r from:=to``)."""
     cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", package, exe, "--ros-args"]
     if namespace:
         cmd += ["-r", f"__ns:={namespace}"]
+    for k, v in (remaps or {}).items():
+        cmd += ["-r", f"{k}:={v}"]
     for k, v in params.items():
         cmd += ["-p", f"{k}:={v}"]
     return cmd

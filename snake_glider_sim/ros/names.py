@@ -5,6 +5,9 @@ Topic and service names are relative (a namespace or remapping moves them all), 
 every TF tool listen exactly there.
 """
 STATE_TOPIC = "state"
+#: The states a display needs (ChainState): the first of each 1/display_rate_hz of sim time,
+#: off the state topic's hot path (every reader of ``state`` costs the simulator's publish()).
+DISPLAY_STATE_TOPIC = "state_display"
 COMMAND_TOPIC = "joint_command"
 #: Position mode's timed commands (trajectory_msgs/JointTrajectory, ros2_control's convention).
 TRAJECTORY_TOPIC = "joint_trajectory"

@@ -379,12 +379,20 @@ def publishers_of(node, sub):
 
 def nodes_subscribed(node, topic, wanted):
     """Whether every node named in ``wanted`` (comma-separated; relative names are in
-    ``node``'s namespace) subscribes to ``topic``; True for none."""
+    ``node``'s namespace) subscribes to ``topic``, or, written ``name@other_topic``, to that
+    topic (relative: resolved in ``node``'s namespace); True for none."""
     names = [n.strip() for n in wanted.split(",") if n.strip()]
     if not names:
         return True
     ns = node.get_namespace().rstrip("/")
-    want = {n if n.startswith("/") else f"{ns}/{n}" for n in names}
-    have = {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
-            node.get_subscriptions_info_by_topic(topic)}
-    return want <= have
+    by_topic = {}
+    for entry in names:
+        name, _, where = entry.partition("@")
+        where = node.resolve_topic_name(where) if where else topic
+        by_topic.setdefault(where, set()).add(name if name.startswith("/") else f"{ns}/{name}")
+    for where, want in by_topic.items():
+        have = {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                node.get_subscriptions_info_by_topic(where)}
+        if not want <= have:
+            return False
+    return True

@@ -71,6 +71,10 @@ class CommandIntake:
         # effort array and time_from_start.
         self.max_trajectory_bytes = self.max_command_bytes + \
             joint_trajectory.MAX_POINTS * (4 * 16 + 3 * 8 * n_j + 16)
+        # Commands laid out as the controllers write them (cdr.CommandEncoder: the model's
+        # joint names in order, this mode) are read without a message object.
+        self._mode = self.node.cfg["command_mode"]
+        self._decoder = cdr.CommandEncoder(model.joint_names, self._mode == "position")
 
     def topics(self):
         """Where commands are taken in this mode (position: commands or trajectories)."""
@@ -91,10 +95,23 @@ class CommandIntake:
 
     # ------------------------------------------------------------------ the callbacks
     def _on_raw_commands(self, raw):
-        """The executor's callback: this command, then whatever else is queued already."""
+        """The callback: this command, then whatever else is queued already."""
         for got in runtime.take_queued(self.command_sub, raw, COMMAND_DEPTH):
-            self._take_raw(got, self._JointCommand, self.max_command_bytes, self._on_command,
-                           "command", f"for {self.node.sim.model.n_joints} joints")
+            fast = self._decoder.decode(got)
+            if fast is None:
+                self._take_raw(got, self._JointCommand, self.max_command_bytes,
+                               self._on_command, "command",
+                               f"for {self.node.sim.model.n_joints} joints")
+                continue
+            t0 = time.perf_counter()
+            sec, nanosec, arrays = fast
+            try:
+                self._hold(self._decoder.joint_names, self._mode, arrays,
+                           sec + nanosec * 1e-9, None)
+            except CommandRefused as exc:
+                self.refuse(exc.kind, exc.detail)
+            self.node.timing.add("command", time.perf_counter() - t0)
+            self._after_take()
 
     def _on_raw_trajectory(self, raw):
         self._take_raw(raw, self._JointTrajectory, self.max_trajectory_bytes,
@@ -131,10 +148,13 @@ class CommandIntake:
                 JointCommand.MODE_POSITION: "position"}.get(msg.mode)
         arrays = (msg.effort,) if mode == "effort" else \
             (msg.position, msg.velocity, msg.acceleration)
-        stamp = cdr.msg_to_time(msg.header.stamp)
-        clamped = self.node.sim.hold.take_command(msg.joint_names, mode, arrays, stamp,
+        self._hold(msg.joint_names, mode, arrays, cdr.msg_to_time(msg.header.stamp), msg.mode)
+
+    def _hold(self, joint_names, mode, arrays, stamp, mode_label):
+        """Give a command to the held command (CommandRefused if it is not taken)."""
+        clamped = self.node.sim.hold.take_command(joint_names, mode, arrays, stamp,
                                                   self.node.cfg["max_effort"],
-                                                  mode_label=msg.mode)
+                                                  mode_label=mode_label)
         if clamped:
             self.refuse("effort_clamped", clamped)
         self._accept(stamp, self.command_sub)

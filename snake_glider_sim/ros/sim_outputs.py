@@ -5,6 +5,7 @@ message objects (:mod:`.cdr`, :mod:`.tf_codec`); and, with rerun_rrd, the live R
 """
 from __future__ import annotations
 
+import math
 import os
 
 from snake_glider_sim.model import ModelInputError
@@ -35,6 +36,12 @@ class SimOutputs:
         # One /clock per domain: a second simulator must not publish it (two clocks jump).
         self.clock_pub = (node.create_publisher(Clock, names.CLOCK_TOPIC, depth)
                           if cfg["publish_clock"] else None)
+        # The display's states: the rule of the markers node (nodes/markers.py), so that it
+        # shows the same states from here as from the state topic.
+        self.display_rate_hz = cfg["display_rate_hz"]
+        self.display_pub = (node.create_publisher(ChainState, names.DISPLAY_STATE_TOPIC, depth)
+                            if self.display_rate_hz > 0 else None)
+        self._display_slot = self._display_last_t = None
         # The robot (TF, URDF): model.robot_description has the frames.
         self.robot_encoder = self.encoder = None
         self._description = None
@@ -120,6 +127,14 @@ class SimOutputs:
         if self.clock_pub is not None:
             self.clock_pub.publish(clock)
         self.state_pub.publish(state)
+        if self.display_pub is not None:
+            if self._display_last_t is not None and t_s < self._display_last_t - 1e-9:
+                self._display_slot = None  # (time went back: a reset; start over)
+            self._display_last_t = t_s
+            slot = math.floor(t_s * self.display_rate_hz + 1e-6)
+            if slot != self._display_slot:
+                self._display_slot = slot
+                self.display_pub.publish(state)
         if self.robot_encoder is not None:
             tf, odom = self.robot_encoder.encode(t_s, values)
             self.tf_pub.publish(tf)
@@ -145,7 +160,7 @@ class SimOutputs:
 
         deadline = time.monotonic() + FIRST_ACK_WAIT_S
         for pub in (self.state_pub, self.clock_pub, self.joint_pub, self.tf_pub,
-                    self.odom_pub):
+                    self.odom_pub, self.display_pub):
             left = deadline - time.monotonic()
             if pub is not None and left > 0:
                 pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))

@@ -62,7 +62,8 @@ PARAMETERS = {
     "wait_for_nodes": Spec("", "comma-separated names of nodes (relative: in the simulator's "
                                "namespace) that must subscribe to the state topic before the "
                                "first state, e.g. 'record,lqr' (a count alone can be met by "
-                               "an onlooker while the recorder is still connecting)"),
+                               "an onlooker while the recorder is still connecting); 'name@topic' waits for name on "
+                               "another topic, e.g. 'markers@state_display'"),
     "end_time_s": Spec(0.0, "stop integrating and publishing at this sim time, s (0: never)",
                        0.0, 1e9),
     "lockstep": Spec(False, "wait for a command stamped with the current state before each "
@@ -119,6 +120,11 @@ PARAMETERS = {
                              "node's namespace and '/', nothing at the root namespace; "
                              "'world' is never prefixed)",
                          runtime="frame_prefix " + _RESTART),
+    "display_rate_hz": Spec(30.0, "sim-time rate of state_display: the first state of each "
+                                  "1/display_rate_hz s of sim time, the same ones the markers "
+                                  "node shows at the same rate_hz (glide points the markers "
+                                  "there); 0: not published", 0.1, 1000.0, zero=True,
+                            runtime="display_rate_hz " + _RESTART),
     "publish_clock": Spec(True, "publish sim time on /clock; false for a second simulator on "
                                 "the same domain, which then relies on another sim's clock or "
                                 "none", runtime="publish_clock " + _RESTART),
