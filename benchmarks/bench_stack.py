@@ -518,7 +518,7 @@ def main():
     cores = os.cpu_count() or 1
     print("Floor of the lockstep period the CPU implies, microseconds (the median glide run): "
           f"sim + controller in series, all processes' CPU over {cores} cores; the period "
-          "cannot be shorter than the larger")
+          "is at least about the larger (CPU sampled every 0.1 s: short runs are rough)")
     print("| case | sim + controller (series) | all / cores | floor | floor RTF | measured "
           "period | measured RTF |")
     print("| --- | --- | --- | --- | --- | --- | --- |")

@@ -46,8 +46,25 @@ STATUS = ("converged", "no start", "Newton failed", "not settled")
 #: from there (n = 16 at 2 Hz: > 6 min from 0.39, line search stuck at 3e-3); n = 3 at 2 Hz
 #: starts at 0.12 and converges.
 START_RESIDUAL = 0.2
+#: Newton in two stages: on the one-period map at the sampling run's tolerance (COARSE_RTOL,
+#: ~4x fewer steps than MAP_RTOL) to COARSE_TOL in at most COARSE_ITER iterations, then
+#: polished on the map itself. Most starts from a wandering glide fail, and a failure costs
+#: the coarse stage only (measured: a cell of n = 13 ran over 20 min with one stage).
+COARSE_RTOL, COARSE_TOL, COARSE_ITER = 1e-9, 1e-6, 10
 #: phi_i and psi_i of the torque cells' brute-force starts, deg (figures 3-7's start).
 BASIN_STARTS_DEG = (-10.0, 0.0, 10.0)
+
+
+def _shoot(pmap, z0):
+    """Newton on a coarse map, then polished on ``pmap`` (COARSE_RTOL): a PeriodicOrbit."""
+    coarse = PeriodMap(pmap.model, gait=pmap.gait, controller=pmap.controller,
+                       rtol=COARSE_RTOL, atol=COARSE_RTOL * 1e-2)
+    first = find_periodic_orbit(coarse, z0, tol=COARSE_TOL, max_iter=COARSE_ITER)
+    if not first.converged:
+        return first
+    orbit = find_periodic_orbit(pmap, first.reduced)
+    orbit.residuals = first.residuals[:-1] + orbit.residuals  # (Newton steps of both)
+    return orbit
 
 
 def _cell(pmap, previous):
@@ -61,14 +78,14 @@ def _cell(pmap, previous):
     if cr.z is not None:
         status = 3
         if cr.residual < START_RESIDUAL:
-            orbit = find_periodic_orbit(pmap, cr.z)
+            orbit = _shoot(pmap, cr.z)
     if (orbit is None or not orbit.converged) and previous is not None:
-        orbit, how = find_periodic_orbit(pmap, previous), 1
+        orbit, how = _shoot(pmap, previous), 1
     row["start"] = how
     if orbit is None:
         row["status"] = status
         return row, None
-    row["iterations"] = len(orbit.residuals) - 1
+    row["iterations"] = len(orbit.residuals) - 1   # (both stages; residual: the last's)
     row["residual"] = orbit.residual
     if not orbit.converged:
         row["status"] = 2
