@@ -314,12 +314,17 @@ def test_second_glide_on_a_busy_domain_is_refused(tmp_path, launch):
         g2 = launch("glide", "--duration", "3", "--no-rrd", "--output", str(tmp_path / "b"),
                     domain=domain)
         rc, out = g2.finish(timeout=120)
-        assert rc != 0 and "another simulator publishes /state" in out, out
         assert g2.leftovers() == []
     finally:
-        g1.proc.send_signal(signal.SIGTERM)
-        g1.finish(timeout=60)
+        if g1.proc.poll() is None:
+            g1.proc.send_signal(signal.SIGTERM)
+        rc1, out1 = g1.finish(timeout=60)
     assert g1.leftovers() == []
+    # Usually the second sees the first's states before its own sim is up; on a loaded
+    # machine the first can see the second's publisher first: then it is the one to stop.
+    refused = [o for r, o in ((rc, out), (rc1, out1))
+               if r != 0 and "another simulator publishes /state" in o]
+    assert refused, (out, out1)
 
 
 # --- replay --serve: stopping it stops the rerun server and frees the ports ---------------

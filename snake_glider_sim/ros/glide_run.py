@@ -177,9 +177,14 @@ def plan_glide(controller, n_links, duration, phi_deg, psi_deg, output, domain_i
         "min_subscribers": 3, "display_rate_hz": float(markers_rate_hz) if markers else 0.0,
         # by name too: an onlooker (a test's watcher, rerun_view) must not make up the count
         # while the recorder is still connecting (its bag would miss the first states)
-        "wait_for_nodes": ",".join(["record", controller, "glide_monitor"]
-                                   + ([f"{MARKERS_READER}@{names.DISPLAY_STATE_TOPIC}"]
-                                      if markers else [])),
+        # and the recorder on every topic of the sim's that it records (discovery is per
+        # topic: a bag missed the first odometry while its state was there)
+        "wait_for_nodes": ",".join(
+            ["record", controller, "glide_monitor"]
+            + [f"record@{t}" for t in (names.JOINT_STATES_TOPIC, names.TF_TOPIC,
+                                       names.ODOM_TOPIC)]
+            + ([f"record@{names.CLOCK_TOPIC}"] if publish_clock else [])
+            + ([f"{MARKERS_READER}@{names.DISPLAY_STATE_TOPIC}"] if markers else [])),
         "initial_condition": "passive" if controller == "kinematic_gait" else "perturbed",
         "phi_i_deg": phi_deg, "psi_i_deg": psi_deg,
     }
