@@ -38,8 +38,10 @@ number of substeps) per call (:func:`rk4_period_torque`, :func:`rk4_period_presc
 The kernels live in one module per part: :mod:`.aero` (coefficient table, wind, the strips of
 a link), :mod:`.dynamics` (the equations of motion), :mod:`.telemetry` (what a state
 message carries), :mod:`.control` (the compiled control laws), :mod:`.dopri` (the Dormand-Prince batch
-integrator) and :mod:`.rk4` (the simulator's fixed-step periods). This package's namespace is
-the API the rest of the model library uses.
+integrator) and :mod:`.rk4` (the simulator's fixed-step periods); :mod:`.jit` says how they are
+compiled (the right-hand side's inner kernels without Numba's reference counting: the same
+arithmetic, a third less time per RK4 period). This package's namespace is the API the rest
+of the model library uses.
 
 Compiled code is cached on disk (``cache=True``, next to the kernels' files); ``python -m
 snake_glider_sim.model.kernels`` compiles everything once (``make setup`` runs it). Numba
@@ -57,7 +59,7 @@ import numba
 import numpy as np
 
 from ..plant import Plant, describe, reduced_indices  # noqa: F401  (Plant: the kernels' input)
-from . import aero, control, dopri, dynamics, rk4, telemetry
+from . import aero, control, dopri, dynamics, jit, rk4, telemetry
 from .aero import wind_velocity
 from .control import Control
 from .dopri import integrate_batch
@@ -72,7 +74,7 @@ __all__ = ["Control", "Plant", "describe", "kernels_cached", "output_layout", "o
            "rhs_torque_batch_wind", "rk4_period_prescribed", "rk4_period_torque", "run_batch",
            "warm_up", "wind_velocity"]
 
-_MODULES = (aero, control, dopri, dynamics, rk4, telemetry)
+_MODULES = (aero, control, dopri, dynamics, jit, rk4, telemetry)
 _PLANT_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                            "plant.py")
 

@@ -11,6 +11,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import leaf
+
 
 @njit(cache=True)
 def _interp(grid, values, slopes, a):
@@ -32,6 +34,27 @@ def _interp(grid, values, slopes, a):
     return slopes[lo] * (a - grid[lo]) + values[lo]
 
 
+@leaf
+def _interp_pair(grid, values_a, slopes_a, values_b, slopes_b, a):
+    """_interp of two tables on one grid at ``a``: one search for both."""
+    last = grid.size - 1
+    if a <= grid[0]:
+        return values_a[0], values_b[0]
+    if a >= grid[last]:
+        return values_a[last], values_b[last]
+    lo, hi = 0, last
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if grid[mid] <= a:
+            lo = mid
+        else:
+            hi = mid
+    if a == grid[lo]:
+        return values_a[lo], values_b[lo]
+    d = a - grid[lo]
+    return slopes_a[lo] * d + values_a[lo], slopes_b[lo] * d + values_b[lo]
+
+
 @njit(cache=True)
 def workspace(n):
     N = n + 5
@@ -39,7 +62,7 @@ def workspace(n):
             np.zeros((n, 3)), np.zeros((3, N)), np.zeros(N))
 
 
-@njit(cache=True)
+@leaf
 def _wind_inertial(wind, t):
     """(wx, wy, wz): inertial wind velocity at time ``t`` (s), m/s, from the flat encoding of
     :meth:`~snake_glider_sim.model.wind.Wind.to_array` (steady 3 floats, then 8 per gust:
@@ -59,7 +82,7 @@ def _wind_inertial(wind, t):
     return wx, wy, wz
 
 
-@njit(cache=True)
+@leaf
 def wind_body(x, t, wind):
     """Wind velocity at time ``t`` (s) in body components, ``C w(t)``, m/s (the flat
     encoding: :func:`_wind_inertial`). Still air returns zeros without touching the
@@ -87,7 +110,7 @@ def wind_velocity(wind, t):
     return out
 
 
-@njit(cache=True)
+@leaf
 def link_aero(p, vGx, vGy, vGz, wjx, wjy, wjz, ex, ey, cx, cy):
     """Blade elements of one link (section 2.1, eq. 1), body frame: the summed strip force
     (sFx, sFy, sFz), N, and the sum of eta times it (tFx, tFy, tFz), N m, from the centre
@@ -106,8 +129,7 @@ def link_aero(p, vGx, vGy, vGz, wjx, wjy, wjz, ex, ey, cx, cy):
         u_b = Uz
         speed = math.sqrt(u_c * u_c + u_b * u_b)
         alpha = math.atan2(-u_b, abs(u_c))
-        cl = _interp(p.grid, p.cl, p.cl_slope, alpha)
-        cd = _interp(p.grid, p.cd, p.cd_slope, alpha)
+        cl, cd = _interp_pair(p.grid, p.cl, p.cl_slope, p.cd, p.cd_slope, alpha)
         sign = 1.0 if u_c >= 0.0 else -1.0
         k = p.strip_k * speed
         F_c = k * (-sign * cl * u_b - cd * u_c)

@@ -9,14 +9,19 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import leaf
 from .aero import link_aero, wind_body, workspace
 
 
-@njit(cache=True)
-def _mass_and_drift(p, x, ws, t, wind):
+@leaf
+def _mass_and_drift(p, x, ws, t, wind, full=True):
     """Fill M (N x N) and f (N) of equation (2), joint torques excluded (cf. ChainModel._terms),
     at time ``t`` (s) in the wind ``wind`` (flat encoding; the aerodynamics see the velocity
-    relative to the air, the inertia terms the inertial one)."""
+    relative to the air, the inertia terms the inertial one).
+
+    ``full`` False fills only the six body rows, M11 | M12 and f1 (eq. 8, 10: all the
+    prescribed-shape mode reads): the shape-shape block M22 is most of the work for a long
+    chain. Each entry filled is the same sum in the same order either way."""
     M, f, e, c, G, J, _ = ws
     n = p.n
     nj = n - 1
@@ -51,7 +56,8 @@ def _mass_and_drift(p, x, ws, t, wind):
     gby = p.gravity * (-math.sin(phi) * cp)
     gbz = p.gravity * (-math.cos(phi) * cp)
 
-    for i in range(N):
+    rows = N if full else 6  # (the rows of M and f filled)
+    for i in range(rows):
         f[i] = 0.0
         for k in range(N):
             M[i, k] = 0.0
@@ -94,7 +100,7 @@ def _mass_and_drift(p, x, ws, t, wind):
         I11 = Ie * ey * ey + Ic * cy * cy
         I22 = Ib
         # M += m J^T J + Jw^T I Jw (Jw: identity on omega, z on this link's shape rate).
-        for a in range(ncol):
+        for a in range(min(ncol, rows)):
             for b in range(a, ncol):
                 s = J[0, a] * J[0, b] + J[1, a] * J[1, b] + J[2, a] * J[2, b]
                 M[a, b] += m * s
@@ -105,7 +111,8 @@ def _mass_and_drift(p, x, ws, t, wind):
         if j > 0:
             kk = 6 + j - 1
             M[5, kk] += I22
-            M[kk, kk] += I22
+            if full:
+                M[kk, kk] += I22
 
         # Velocities (body components): v_G = v + omega x G + Gdot, w_j = omega + thd_j z.
         vGx = vx + (wy * Gz - wz * Gy) + gdx
@@ -139,19 +146,19 @@ def _mass_and_drift(p, x, ws, t, wind):
             my += -ex * tFz
             mz += ex * tFy - ey * tFx
         # f += J^T F + Jw^T moment.
-        for a in range(ncol):
+        for a in range(min(ncol, rows)):
             f[a] += J[0, a] * Fx + J[1, a] * Fy + J[2, a] * Fz
         f[3] += mx
         f[4] += my
         f[5] += mz
-        if j > 0:
+        if j > 0 and full:
             f[6 + j - 1] += mz
-    for a in range(N):
+    for a in range(rows):
         for b in range(a):
             M[a, b] = M[b, a]
 
 
-@njit(cache=True)
+@leaf
 def _cholesky_solve(M, rhs, size, out):
     """Solve M[:size, :size] out = rhs (M symmetric positive definite; M is overwritten)."""
     for i in range(size):
@@ -176,7 +183,7 @@ def _cholesky_solve(M, rhs, size, out):
         out[i] = s / M[i, i]
 
 
-@njit(cache=True)
+@leaf
 def _kinematic_rates(x, dx):
     """dr/dt = C^T v (C = Rx(phi) Ry(psi) Rz(chi)) and the Euler-angle rates, eq. (3)."""
     phi, psi, chi = x[3], x[4], x[5]
@@ -194,7 +201,7 @@ def _kinematic_rates(x, dx):
     dx[5] = qr / cp
 
 
-@njit(cache=True)
+@leaf
 def rhs_torque_into(p, x, tau, dx, ws, t, wind):
     """dx/dt in torque mode (equations 2 and 3) at time t (s) in the wind ``wind``."""
     M, f, _, _, _, _, u = ws
@@ -217,13 +224,13 @@ def rhs_torque_into(p, x, tau, dx, ws, t, wind):
         dx[12 + nj + k] = u[6 + k]
 
 
-@njit(cache=True)
+@leaf
 def rhs_prescribed_into(p, x, theta_ddot, dx, ws, t, wind):
     """dx/dt with the shape prescribed: M11 d(v, omega)/dt = f1 - M12 theta_ddot (eq. 8, 10),
     at time t (s) in the wind ``wind``."""
     M, f, _, _, _, _, u = ws
     nj = p.n - 1
-    _mass_and_drift(p, x, ws, t, wind)
+    _mass_and_drift(p, x, ws, t, wind, False)
     for i in range(6):
         s = f[i]
         for k in range(nj):

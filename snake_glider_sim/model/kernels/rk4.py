@@ -6,6 +6,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .jit import leaf
 from .aero import workspace
 from .dynamics import rhs_prescribed_into, rhs_torque_into
 
@@ -14,7 +15,7 @@ from .dynamics import rhs_prescribed_into, rhs_torque_into
 # The ROS simulator's integrator: classical RK4 with the input held over each step (zero-order
 # hold), ``n_sub`` steps of ``dt`` s per call, so a whole publish period costs one call from
 # Python. Same arithmetic, operation for operation, as simulate.rk4_step (tested equal).
-@njit(cache=True)
+@leaf
 def _rk4_combine(x, k1, k2, k3, k4, dt, out):
     """out = x + (dt / 6) (k1 + 2 k2 + 2 k3 + k4)."""
     c = dt / 6.0
@@ -22,14 +23,14 @@ def _rk4_combine(x, k1, k2, k3, k4, dt, out):
         out[i] = x[i] + c * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i])
 
 
-@njit(cache=True)
+@leaf
 def _axpy(x, a, k, out):
     """out = x + a k."""
     for i in range(x.size):
         out[i] = x[i] + a * k[i]
 
 
-@njit(cache=True)
+@leaf
 def _all_finite(x):
     for i in range(x.size):
         if not math.isfinite(x[i]):
@@ -37,7 +38,7 @@ def _all_finite(x):
     return True
 
 
-@njit(cache=True)
+@leaf
 def _rhs_either(p, y, prescribed, u, out, ws, t, wind):
     """The right-hand side of one of the two modes: ``u`` is the joint torque (N m) or, with
     ``prescribed``, the held shape acceleration (rad/s^2); at time t in the wind."""
