@@ -146,8 +146,10 @@ class KinematicGaitNode(ControllerNode):
     def publish_command(self, sec, nanosec, t, x):
         if self.cfg["command_interface"] == "joint_command":
             return super().publish_command(sec, nanosec, t, x)
-        # (point by point, the first at t itself: the same numbers as the state's command)
-        arrays = [np.array(a) for a in zip(*(self.values(t + dt, x) for dt in self.ahead_s))]
+        # (all points at once, the first at t itself: row k the same numbers as values() at
+        # t + ahead_s[k], the state's command first; the joint matrix applied as one product)
+        L_T = self.model.joint_matrix.T
+        arrays = [v @ L_T for v in self.gait.at_times(t + self.ahead_s)]
         if not all(np.all(np.isfinite(a)) for a in arrays):
             return self._refuse("law", "the law gives a non-finite command for this state")
         enc = self._trajectory_encoders.get(self.model.n)

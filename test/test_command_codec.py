@@ -112,9 +112,10 @@ def test_trajectory_bytes_decode_to_the_points_the_general_path_gives():
                        for p in msg.points]
             got = enc.decode(raw[:len(enc.encode(7, 25, *values))])
             assert got is not None and got[:2] == (7, 25)
-            for fast, slow in zip(got[2], general):
-                assert all(np.array_equal(a, b) for a, b in zip(fast[:3], slow[:3]))
-                assert fast[3] == slow[3]
+            assert got[2].shape == (3, len(times), n - 1)
+            for k, slow in enumerate(general):
+                assert all(np.array_equal(got[2][i, k], slow[i]) for i in range(3))
+                assert enc.times_from_start_s[k] == slow[3]
         for other in (_trajectory(list(reversed(names)), times, values),
                       _trajectory(names, times, values, frame_id="x"),
                       _trajectory(names, times, values, effort=True),

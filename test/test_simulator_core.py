@@ -40,6 +40,33 @@ def test_joints_are_taken_by_name_in_any_order_and_torques_clamped():
     assert hold.take_command(names, "effort", ([0.0, 0.01, 0.0],), 0.0, 0.05) is None
 
 
+def test_a_trajectory_is_taken_by_joint_name_in_any_order_as_points_or_as_arrays():
+    """The same trajectory in the model's joint order and reversed, as points (the general
+    path) and as arrays (take_trajectory_values, the fast path): the same samples."""
+    model, hold = _hold("position", n=4)
+    names = list(model.joint_names)
+    rng = np.random.default_rng(3)
+    values = rng.normal(size=(3, 2, 3))  # (positions, velocities, accelerations) x 2 points
+    times = [0.0, 0.05]
+    got = []
+    for order in (slice(None), slice(None, None, -1)):
+        for as_arrays in (False, True):
+            _, hold = _hold("position", n=4)
+            v = values[:, :, order]
+            if as_arrays:
+                hold.take_trajectory_values(names[order], times, v.copy(), 1.0, 1.0)
+            else:
+                points = [(v[0, k], v[1, k], v[2, k], times[k]) for k in range(2)]
+                hold.take_trajectory(names[order], points, 1.0, 1.0)
+            got.append(np.concatenate(hold.trajectory.sample(1.02)))
+    for other in got[1:]:
+        np.testing.assert_array_equal(other, got[0])
+    np.testing.assert_array_equal(hold.trajectory.sample(1.05)[0], values[0, 1])
+    with pytest.raises(CommandRefused) as exc:  # (one value short per point)
+        hold.take_trajectory_values(names, times, values[:, :, :2], 2.0, 2.0)
+    assert exc.value.kind == "wrong_joint_count"
+
+
 @pytest.mark.parametrize("names, mode, arrays, kind", [
     (["joint_1"], "effort", ([0.0],), "wrong_joint_count"),
     (["joint_1", "joint_9"], "effort", ([0.0, 0.0],), "unknown_joint_names"),

@@ -156,23 +156,30 @@ class CommandHold:
             or non-increasing times, out-of-order stamp).
         """
         n_j = self.model.n_joints
-        order = self.joint_order(names, "trajectory: ")
-        if not self.position_mode:
-            raise CommandRefused("wrong_mode", "a joint trajectory while the simulator is in "
-                                 "'effort' mode (trajectories are position commands)")
-        if not 1 <= len(points) <= joint_trajectory.MAX_POINTS:
-            raise CommandRefused("bad_trajectory", f"{len(points)} points (1.."
-                                 f"{joint_trajectory.MAX_POINTS})")
+        self._check_trajectory_head(names, len(points))
         if any(len(p[0]) != n_j or len(p[1]) != n_j or len(p[2]) != n_j for p in points):
             raise CommandRefused("wrong_joint_count", "every trajectory point must hold one "
                                  "position, velocity and acceleration per joint")
-        start = t if stamp_s == 0.0 else stamp_s
         values = np.empty((3, len(points), n_j))
         for k, p in enumerate(points):
-            values[0, k, order] = p[0]
-            values[1, k, order] = p[1]
-            values[2, k, order] = p[2]
-        times = start + np.array([p[3] for p in points])
+            values[0, k], values[1, k], values[2, k] = p[0], p[1], p[2]
+        self.take_trajectory_values(names, np.array([p[3] for p in points]), values,
+                                    stamp_s, t)
+
+    def take_trajectory_values(self, names, times_from_start_s, values, stamp_s, t):
+        """:meth:`take_trajectory` with the points as arrays: ``times_from_start_s`` (K,)
+        and ``values`` (3, K, n_joints), positions, velocities and accelerations in the
+        order of ``names`` (the simulator's fast path: no per-point objects)."""
+        order = self._check_trajectory_head(names, len(times_from_start_s))
+        if values.shape != (3, len(times_from_start_s), self.model.n_joints):
+            raise CommandRefused("wrong_joint_count", "every trajectory point must hold one "
+                                 "position, velocity and acceleration per joint")
+        if order != list(range(len(order))):  # (in the message's order: to the model's)
+            ordered = np.empty_like(values)
+            ordered[:, :, order] = values
+            values = ordered
+        start = t if stamp_s == 0.0 else stamp_s
+        times = start + np.asarray(times_from_start_s, dtype=float)
         try:
             trajectory = joint_trajectory.JointTrajectory(times, *values)
         except ModelInputError as exc:
@@ -180,6 +187,18 @@ class CommandHold:
             raise CommandRefused(kind, str(exc)) from None
         self._check_stamp(start, "trajectory stamp")
         self.trajectory = trajectory
+
+    def _check_trajectory_head(self, names, count):
+        """The joint order of a trajectory's ``names`` (model index of each), once its names,
+        the mode and its number of points ``count`` are checked (CommandRefused)."""
+        order = self.joint_order(names, "trajectory: ")
+        if not self.position_mode:
+            raise CommandRefused("wrong_mode", "a joint trajectory while the simulator is in "
+                                 "'effort' mode (trajectories are position commands)")
+        if not 1 <= count <= joint_trajectory.MAX_POINTS:
+            raise CommandRefused("bad_trajectory", f"{count} points (1.."
+                                 f"{joint_trajectory.MAX_POINTS})")
+        return order
 
     def book(self, stamp_s, t):
         """An accepted command stamped ``stamp_s`` at sim time ``t``: the newest stamp, capped

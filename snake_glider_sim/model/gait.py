@@ -99,9 +99,30 @@ class TravellingWaveGait:
             Shape angles theta_2..theta_n (rad) and their first two time derivatives
             (rad/s, rad/s^2).
         """
+        return self._wave(self._phase - 2.0 * np.pi * self.frequency_hz * t)
+
+    def at_times(self, times_s):
+        """The prescribed shape at several times: :meth:`__call__` at each (the same numbers,
+        element by element), one row per time.
+
+        Parameters
+        ----------
+        times_s : (K,) array_like
+            Times, s.
+
+        Returns
+        -------
+        theta, theta_dot, theta_ddot : (K, n-1) ndarray
+            Row k: the shape angles (rad) and their derivatives (rad/s, rad/s^2) at times_s[k].
+        """
+        t = np.asarray(times_s, dtype=float)[:, None]
+        return self._wave(self._phase - 2.0 * np.pi * self.frequency_hz * t)
+
+    def _wave(self, arg):
+        """Equation (7) at the phases ``arg`` = phase_j - Omega t (..., n) of the links."""
         A, w = self.amplitude_rad, 2.0 * np.pi * self.frequency_hz
-        arg = self._phase - w * t
         pos, vel, acc = A * np.cos(arg), A * w * np.sin(arg), -A * w * w * np.cos(arg)
         if self.link1_in_wave:
-            return pos[1:] - pos[0], vel[1:] - vel[0], acc[1:] - acc[0]
-        return pos[1:], vel[1:], acc[1:]  # eq. (9): theta_ddot = -Omega_u^2 theta
+            return (pos[..., 1:] - pos[..., :1], vel[..., 1:] - vel[..., :1],
+                    acc[..., 1:] - acc[..., :1])
+        return pos[..., 1:], vel[..., 1:], acc[..., 1:]  # eq. (9): theta_ddot = -Omega_u^2 theta

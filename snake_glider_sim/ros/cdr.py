@@ -392,21 +392,23 @@ class TrajectoryEncoder:
         self._mask = w.mask((self._sec, self._sec + 8),
                             *[(at, at + 8 * nj) for point in self._offsets for at in point])
         self._template_arr = np.frombuffer(self._template, np.uint8)
+        # Where decode finds the values: (3, points, joints) indices of float64s counted from
+        # byte 4 (every float64 is 8-aligned from the header's end).
+        self._gather = np.array([[(at - 4) // 8 + np.arange(nj) for at in point]
+                                 for point in self._offsets], dtype=np.intp).transpose(1, 0, 2)
 
     def decode(self, raw):
-        """(sec, nanosec, points) of a serialised JointTrajectory laid out exactly as this
+        """(sec, nanosec, values) of a serialised JointTrajectory laid out exactly as this
         encoder writes it (these joint names in this order, these point times, three arrays
         of one value per joint and no effort per point, an empty frame id), else None
-        (deserialise it the general way). ``points``: (positions, velocities,
-        accelerations, time_from_start_s) per point, as CommandHold.take_trajectory takes
-        them."""
+        (deserialise it the general way). ``values``: (3, points, joints) float64, the
+        positions, velocities and accelerations of each point at ``times_from_start_s``, as
+        CommandHold.take_trajectory_values takes them."""
         stamp = _template_stamp(self, raw)
         if stamp is None:
             return None
-        nj = self._nj
-        return stamp + ([
-            tuple(np.frombuffer(raw, "<f8", count=nj, offset=at) for at in point) + (dt,)
-            for point, dt in zip(self._offsets, self.times_from_start_s)],)
+        floats = np.frombuffer(raw, "<f8", count=(len(raw) - 4) // 8, offset=4)
+        return stamp + (floats[self._gather],)
 
     def encode(self, sec, nanosec, positions, velocities, accelerations):
         """Bytes for a stamp (sec, nanosec) and the points' values, each (points, n_j)."""

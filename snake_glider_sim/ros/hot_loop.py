@@ -24,9 +24,11 @@ from rclpy.callback_groups import CallbackGroup
 #: s (the lockstep simulator's watchdog and repeats: cheap, its own Python).
 HOUSEKEEPING_S = 5e-3
 #: Wall time between two visits of the executor (services, parameters, timers) while the hot
-#: loop is active, s: each visit rebuilds the executor's wait set (~80-150 us of CPU; at
-#: every 5 ms that was a quarter of a lockstep controller's CPU, py-spy).
-EXECUTOR_VISIT_S = 20e-3
+#: loop is active, s: each visit rebuilds the executor's wait set over all the node's
+#: entities (the simulator's: ~0.5-0.9 ms of CPU; at every 5 ms that was a quarter of a
+#: lockstep controller's CPU, at every 20 ms still 7 % of the lockstep simulator's, py-spy).
+#: A service call or parameter change waits at most this long.
+EXECUTOR_VISIT_S = 100e-3
 #: Most messages taken from one subscription per wake-up (then the others get their turn).
 TAKE_LIMIT = 16
 

@@ -117,9 +117,9 @@ class CommandIntake:
                                   self._on_trajectory, "trajectory",
                                   f"({joint_trajectory.MAX_POINTS} points of "
                                   f"{self.node.sim.model.n_joints} joints)")
-        sec, nanosec, points = fast
-        self._apply(time.perf_counter(), self._follow, self._trajectory_decoder.joint_names,
-                    points, sec + nanosec * 1e-9)
+        sec, nanosec, values = fast
+        self._apply(time.perf_counter(), self._follow_values, self._trajectory_decoder,
+                    values, sec + nanosec * 1e-9)
 
     def _apply(self, t0, handle, *args):
         """``handle(*args)`` (a CommandRefused counted), its time since ``t0`` booked as the
@@ -187,6 +187,13 @@ class CommandIntake:
         self.node.sim.hold.take_trajectory(joint_names, points, stamp, self.node.sim.t)
         # (booked at its stamp: a zero stamp starts now but is not, in lockstep, the command
         # of a state after time zero; e.g. a late answer to the first state, stamped 0)
+        self._accept(stamp, self.trajectory_sub)
+
+    def _follow_values(self, decoder, values, stamp):
+        """_follow for a trajectory read by ``decoder`` (its names and point times)."""
+        self.node.sim.hold.take_trajectory_values(decoder.joint_names,
+                                                  decoder.times_from_start_s, values, stamp,
+                                                  self.node.sim.t)
         self._accept(stamp, self.trajectory_sub)
 
     def _accept(self, stamp, sub):
