@@ -27,6 +27,21 @@ def ros_env(domain):
     return env
 
 
+#: A log line of Fast DDS itself (time, then [CATEGORY Level], in ANSI colours on a terminal or
+#: not), e.g. "[RTPS_TRANSPORT_SHM Error] Failed init_port" for a shared-memory port that a
+#: killed process left in /dev/shm on this machine: the middleware's, not the node's output.
+_ANSI = r"(?:\x1b\[[0-9;]*m)*"
+FASTDDS_LOG_LINE = re.compile(rf"^{_ANSI}\d{{4}}-\d\d-\d\d \d\d:\d\d:\d\d\.\d+ {_ANSI}\["
+                              rf"{_ANSI}[A-Z_]+{_ANSI} (?:Error|Warning|Info)\]")
+
+
+def error_lines(stderr):
+    """A process's non-blank stderr lines, Fast DDS's own log lines (FASTDDS_LOG_LINE) left
+    out: what the tests of one-line refusals count."""
+    return [line for line in stderr.splitlines()
+            if line.strip() and not FASTDDS_LOG_LINE.match(line)]
+
+
 def start(package, exe, params, domain, log_path, ros_args=()):
     """``ros2 run package exe --ros-args -p k:=v ... *ros_args`` (e.g. ``("-r", "__ns:=/r1")``)."""
     cmd = [sys.executable, "-m", "snake_glider_sim.ros2_run", "run", package, exe, "--ros-args"]

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from ros_helpers import REPO, Monitor, new_domain, ros_env, start, stamp, stop
+from ros_helpers import REPO, Monitor, error_lines, new_domain, ros_env, start, stamp, stop
 from ros_helpers import executor as _executor, spin_for as _spin_for
 
 pytestmark = pytest.mark.ros
@@ -156,7 +156,7 @@ def startup_results(tmp_path_factory):
                          ids=[" ".join(a) for a, _ in STARTUP_ATTACKS])
 def test_startup_attack_exits_2_with_one_line_error(startup_results, index):
     rc, err = startup_results[index]
-    lines = [line for line in err.splitlines() if line.strip()]
+    lines = error_lines(err)
     assert rc == 2, err
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert STARTUP_ATTACKS[index][1] in lines[0], err

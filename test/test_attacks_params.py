@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import REPO, Monitor, new_domain, ros_env, start, stop
+from ros_helpers import REPO, Monitor, error_lines, new_domain, ros_env, start, stop
 from ros_helpers import spin_for as _spin_for
 from test_attacks import BIG_U32, _param_msg, _Services, _state, _value
 
@@ -319,7 +319,7 @@ def startup_results(tmp_path_factory):
                          ids=[f"{e} {' '.join(a)}" for e, a, _ in STARTUP_ATTACKS])
 def test_controller_startup_attack_exits_2_with_one_line_error(startup_results, index):
     rc, err = startup_results[index]
-    lines = [line for line in err.splitlines() if line.strip()]
+    lines = error_lines(err)
     assert rc == 2, err
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert STARTUP_ATTACKS[index][2] in lines[0], err

@@ -8,16 +8,13 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 from ros_helpers import (REPO, Monitor, bag_mcap, new_domain, published_count, ros_env, start,
                          stamp, stop)
-from ros_helpers import call_service, executor as _executor, spin_for as _spin_for
+from ros_helpers import call_service, error_lines, executor as _executor, spin_for as _spin_for
 
 pytestmark = pytest.mark.ros
-
-
 
 
 def _call(mon, srv_type, name, request, timeout=30):
@@ -117,7 +114,7 @@ def test_bad_startup_parameters_exit_with_one_line_error(param, message):
                        capture_output=True, text=True, env=ros_env(new_domain()), timeout=60,
                        cwd=REPO)
     assert r.returncode == 2
-    err = [line for line in r.stderr.splitlines() if line.strip()]
+    err = error_lines(r.stderr)
     assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], r.stderr
 
 
@@ -132,7 +129,8 @@ def test_runtime_parameter_change_rejected_keeps_old_value(tmp_path):
         bad = Parameter(name="real_time_factor",
                         value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
                                              double_value=-2.0))
-        r = _call(mon, SetParameters, "/sim/set_parameters", SetParameters.Request(parameters=[bad]))
+        r = _call(mon, SetParameters, "/sim/set_parameters",
+                  SetParameters.Request(parameters=[bad]))
         assert not r.results[0].successful and "real_time_factor" in r.results[0].reason
         g = _call(mon, GetParameters, "/sim/get_parameters",
                   GetParameters.Request(names=["real_time_factor"]))

@@ -11,7 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import REPO, Monitor, bag_mcap, new_domain, ros_env, start, stamp, stop
+from ros_helpers import (REPO, Monitor, bag_mcap, error_lines, new_domain, ros_env, start,
+                         stamp, stop)
 from ros_helpers import executor as _executor, spin_for as _spin_for
 
 pytestmark = pytest.mark.ros
@@ -206,7 +207,7 @@ def test_heading_node_startup_attacks_exit_2_with_one_line():
         except subprocess.TimeoutExpired:
             proc.kill()
             _, err = proc.communicate()
-        lines = [line for line in err.splitlines() if line.strip()]
+        lines = error_lines(err)
         assert proc.returncode == 2, (args, err)
         assert len(lines) == 1 and lines[0].startswith("error: ") and text in lines[0], \
             (args, err)
@@ -448,7 +449,7 @@ def test_glide_refuses_bad_turn_and_gust_arguments(tmp_path):
                             "snake_glider_sim", "glide", "--no-rrd", "--output",
                             str(tmp_path / "never"), *args], capture_output=True, text=True,
                            env=ros_env(new_domain()), cwd=REPO, timeout=60)
-        lines = [line for line in r.stderr.splitlines() if line.strip()]
+        lines = error_lines(r.stderr)
         assert r.returncode == 2 and len(lines) == 1 and text in lines[0], (args, r.stderr)
         assert not (tmp_path / "never").exists()
 

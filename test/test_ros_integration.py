@@ -17,7 +17,8 @@ def test_glide_lqr_converges_and_mcap_has_every_message(tmp_path):
 
     folder = str(tmp_path / "glide")
     out = bag_mcap(folder)
-    s = run_glide("lqr", 3, 15.0, 30.0, 40.0, output=folder, rrd=True, domain_id=new_domain())
+    # (whole numbers, as a Python caller writes them: the sim's double parameters get floats)
+    s = run_glide("lqr", 3, 15, 30, 40, output=folder, rrd=True, domain_id=new_domain())
     assert s["status"] == "running" and s["final_time_s"] == pytest.approx(15.0)
     assert abs(s["phi_deg"]) < 0.5 and abs(s["psi_deg"]) < 0.5  # converged (fig. 3)
     assert all(code == 0 for code in s["exit_codes"].values()), s["exit_codes"]

@@ -428,6 +428,12 @@ def run_glide(controller="lqr", n_links=3, duration=15.0, phi_deg=30.0, psi_deg=
                                         startup_timeout_s, controller_params, goal_deg,
                                         heading_law, command_interface, gusts)
     signals = signals or Signals()  # not installed: only the Python default handlers act
+    # (the sim's parameters of these are doubles: an int from a Python caller, duration=20,
+    # would reach the sim as an INTEGER and be refused by rclpy; anything else is left to the
+    # sim's own checks, which name it)
+    duration, phi_deg, psi_deg, real_time_factor, markers_rate_hz = (
+        float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+        for v in (duration, phi_deg, psi_deg, real_time_factor, markers_rate_hz))
     plan = plan_glide(controller, n_links, duration, phi_deg, psi_deg, output, domain_id,
                       real_time_factor, lockstep, controller_params, namespace, publish_clock,
                       overwrite, markers, markers_rate_hz, gusts)
