@@ -14,29 +14,10 @@ from numba import njit
 from .jit import leaf
 
 
-@njit(cache=True)
-def _interp(grid, values, slopes, a):
-    """numpy.interp on a sorted grid (same formula: slope * (a - x_j) + f_j, clipped ends)."""
-    last = grid.size - 1
-    if a <= grid[0]:
-        return values[0]
-    if a >= grid[last]:
-        return values[last]
-    lo, hi = 0, last
-    while hi - lo > 1:
-        mid = (lo + hi) >> 1
-        if grid[mid] <= a:
-            lo = mid
-        else:
-            hi = mid
-    if a == grid[lo]:
-        return values[lo]
-    return slopes[lo] * (a - grid[lo]) + values[lo]
-
-
 @leaf
 def _interp_pair(grid, values_a, slopes_a, values_b, slopes_b, a):
-    """_interp of two tables on one grid at ``a``: one search for both."""
+    """numpy.interp of two tables on one sorted grid at ``a`` (the same formula: slope * (a -
+    x_j) + f_j, clipped ends), one search for both (C_l and C_d share the grid)."""
     last = grid.size - 1
     if a <= grid[0]:
         return values_a[0], values_b[0]
