@@ -92,6 +92,24 @@ def _quintic_bound(amplitude, omega, h):
     return amplitude * omega ** 6 * (h / 2) ** 6 / 720
 
 
+def test_the_gait_at_many_times_is_the_gait_at_each_time_bit_for_bit():
+    """TravellingWaveGait.at_times (the kinematic gait node's trajectory points in one pass)
+    gives row by row the numbers of the gait called at each time: the node's trajectories,
+    and so a lockstep bag, are the same as point by point."""
+    from snake_glider_sim.model import ModelInputError, TravellingWaveGait
+
+    times = 0.37 + 0.05 * np.arange(7)
+    for gait in (TravellingWaveGait(20, 1.6), TravellingWaveGait(5, 2.3, 1.1, True),
+                 TravellingWaveGait(4, 0.0, 0.0)):
+        rows = gait.at_times(times)
+        for k, t in enumerate(times):
+            for batch, one in zip(rows, gait(t)):
+                assert batch[k].tobytes() == one.tobytes()
+    for bad in (1.0, [[0.0, 1.0]], ["x"]):
+        with pytest.raises(ModelInputError, match="times_s"):
+            TravellingWaveGait(3).at_times(bad)
+
+
 def test_the_gait_sampled_from_its_points_is_within_the_quintic_bound():
     from snake_glider_sim.model import ChainModel, TravellingWaveGait
     from snake_glider_sim.model.joint_trajectory import JointTrajectory

@@ -114,9 +114,19 @@ class TravellingWaveGait:
         -------
         theta, theta_dot, theta_ddot : (K, n-1) ndarray
             Row k: the shape angles (rad) and their derivatives (rad/s, rad/s^2) at times_s[k].
+
+        Raises
+        ------
+        ModelInputError
+            ``times_s`` is not a one-dimensional sequence of numbers.
         """
-        t = np.asarray(times_s, dtype=float)[:, None]
-        return self._wave(self._phase - 2.0 * np.pi * self.frequency_hz * t)
+        try:
+            t = np.asarray(times_s, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelInputError("times_s must be a sequence of numbers (s)") from None
+        if t.ndim != 1:
+            raise ModelInputError(f"times_s must be one-dimensional, got shape {t.shape}")
+        return self._wave(self._phase - 2.0 * np.pi * self.frequency_hz * t[:, None])
 
     def _wave(self, arg):
         """Equation (7) at the phases ``arg`` = phase_j - Omega t (..., n) of the links."""
