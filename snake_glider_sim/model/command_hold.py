@@ -36,6 +36,10 @@ class CommandRefused(Exception):
         self.kind, self.detail = kind, detail
 
 
+#: The refusal of a trajectory point without one value per joint.
+_PER_JOINT = "every trajectory point must hold one position, velocity and acceleration per joint"
+
+
 class CommandHold:
     """The command held for a chain from its state ``x`` on (a reset makes a new one).
 
@@ -156,15 +160,13 @@ class CommandHold:
             or non-increasing times, out-of-order stamp).
         """
         n_j = self.model.n_joints
-        self._check_trajectory_head(names, len(points))
+        order = self._check_trajectory_head(names, len(points))
         if any(len(p[0]) != n_j or len(p[1]) != n_j or len(p[2]) != n_j for p in points):
-            raise CommandRefused("wrong_joint_count", "every trajectory point must hold one "
-                                 "position, velocity and acceleration per joint")
+            raise CommandRefused("wrong_joint_count", _PER_JOINT)
         values = np.empty((3, len(points), n_j))
         for k, p in enumerate(points):
             values[0, k], values[1, k], values[2, k] = p[0], p[1], p[2]
-        self.take_trajectory_values(names, np.array([p[3] for p in points]), values,
-                                    stamp_s, t)
+        self._take_trajectory(order, np.array([p[3] for p in points]), values, stamp_s, t)
 
     def take_trajectory_values(self, names, times_from_start_s, values, stamp_s, t):
         """:meth:`take_trajectory` with the points as arrays: ``times_from_start_s`` (K,)
@@ -172,8 +174,12 @@ class CommandHold:
         order of ``names`` (the simulator's fast path: no per-point objects)."""
         order = self._check_trajectory_head(names, len(times_from_start_s))
         if values.shape != (3, len(times_from_start_s), self.model.n_joints):
-            raise CommandRefused("wrong_joint_count", "every trajectory point must hold one "
-                                 "position, velocity and acceleration per joint")
+            raise CommandRefused("wrong_joint_count", _PER_JOINT)
+        self._take_trajectory(order, times_from_start_s, values, stamp_s, t)
+
+    def _take_trajectory(self, order, times_from_start_s, values, stamp_s, t):
+        """The end of both: ``values`` (message order, checked) to the model's joint order,
+        the trajectory built and its stamp checked (CommandRefused), then followed."""
         if order != list(range(len(order))):  # (in the message's order: to the model's)
             ordered = np.empty_like(values)
             ordered[:, :, order] = values
