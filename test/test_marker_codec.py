@@ -114,3 +114,70 @@ def test_the_nodes_arrays_are_rclpys_and_hold_the_chain():
         assert np.allclose(tip[1] - tip[0], 0.1 * np.array([1.0, -2.0, 0.5]))
         assert all(m.header.frame_id == "world" and m.header.stamp.sec == 12
                    and m.header.stamp.nanosec == 500_000_000 for m in arr.markers)
+
+
+def test_quaternions_of_many_matrices_are_those_of_each_bit_for_bit():
+    """frames.quaternions_from_matrices (the markers node's links in one call) gives
+    quaternion_from_matrix's numbers bit for bit: random rotations (every branch of
+    Shepperd's method), the half turns about each axis, the identity, non-rotations and a
+    NaN (one at a time there)."""
+    from scipy.spatial.transform import Rotation
+
+    from snake_glider_sim.model.frames import quaternion_from_matrix, quaternions_from_matrices
+
+    rng = np.random.default_rng(5)
+    R = np.concatenate([Rotation.random(4000, random_state=6).as_matrix(),
+                        [np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]),
+                         np.diag([-1.0, -1, 1]), np.zeros((3, 3)), -np.eye(3)],
+                        rng.normal(size=(500, 3, 3))])
+    one = np.array([quaternion_from_matrix(r) for r in R])
+    assert {int(np.argmax(np.abs(q))) for q in one[:4000]} == {0, 1, 2, 3}
+    assert np.array_equal(quaternions_from_matrices(R).view(np.uint64), one.view(np.uint64))
+    bad = R[:3].copy()
+    bad[1, 0, 0] = np.nan
+    both = quaternions_from_matrices(bad), np.array([quaternion_from_matrix(r) for r in bad])
+    assert np.array_equal(*both, equal_nan=True)
+    assert quaternions_from_matrices(np.empty((0, 3, 3))).shape == (0, 4)
+
+
+def test_the_simulators_bytes_give_the_markers_of_the_message_and_bad_numbers_go_the_general_way():
+    """The markers node reads a state in the simulator's own layout straight from its bytes
+    (markers.simulator_state): the same MarkerArray bytes as from the deserialised message;
+    a state of that layout with a NaN, a point beyond bag.MAX_POSITION_M or a negative stamp,
+    or of another layout (joint names), is left to the general way (None), which checks it."""
+    from rclpy.serialization import deserialize_message
+
+    from snake_glider_msgs.msg import ChainState
+    from snake_glider_sim.model import ChainModel
+    from snake_glider_sim.model.stepper import ChainSimulator
+    from snake_glider_sim.nodes import markers
+    from snake_glider_sim.ros.bag import MAX_POSITION_M, valid_chain_state
+    from snake_glider_sim.ros.cdr import StateEncoder
+
+    for n in (3, 20):
+        model = ChainModel(n)
+        x0 = model.make_state(velocity=(8.0, 0.0, -3.0), theta=np.linspace(-0.4, 0.5, n - 1))
+        sim = ChainSimulator(model, x0)
+        enc = StateEncoder(n, model.joint_names)
+        values = np.zeros(enc.size)
+        assert sim.outputs(x0, np.zeros(n - 1), values)
+        trail = np.arange(30.0).reshape(-1, 3)
+        for wind in ((1.0, -2.0, 0.5), (0.0, 0.0, 0.0)):
+            values[enc.layout["wind_velocity"]] = wind
+            raw = enc.encode(12.5, 0, 7, values)[0]
+            fast = markers.simulator_state(enc, raw)
+            assert fast is not None
+            assert markers.markers_bytes(*fast, trail, True, 0.5) == markers.build_markers(
+                deserialize_message(raw, ChainState), trail, True, 0.5)
+        for field, k, value in (("link_points", 4, np.nan), ("aero_force", 0, np.inf),
+                                ("head_velocity", 1, np.nan),
+                                ("link_points", 2, 2 * MAX_POSITION_M)):
+            bad = values.copy()
+            bad[enc.layout[field].start + k] = value
+            raw = enc.encode(1.0, 0, 1, bad)[0]
+            assert markers.simulator_state(enc, raw) is None, field
+        assert markers.simulator_state(enc, enc.encode(-1.0, 0, 1, values)[0]) is None
+        other = StateEncoder(n, [f"j{k}" for k in range(1, n)])
+        raw = other.encode(1.0, 0, 1, values)[0]
+        assert markers.simulator_state(enc, raw) is None
+        assert valid_chain_state(deserialize_message(raw, ChainState))  # (drawn the general way)

@@ -93,6 +93,40 @@ def quaternion_from_matrix(R):
     return q if q[3] >= 0 else -q
 
 
+def quaternions_from_matrices(R):
+    """:func:`quaternion_from_matrix` of each of ``R`` (k, 3, 3): (k, 4), the same numbers bit
+    for bit (each branch's arithmetic in the same order for every row, the row's branch
+    chosen after; each row's norm through the same dot product ``np.linalg.norm`` takes).
+    The markers node draws 30 chains a second of sim time, a quaternion per link."""
+    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    if not np.all(np.isfinite(R)):  # (NaN compares differently in max(): one at a time)
+        return np.array([quaternion_from_matrix(r) for r in R]).reshape(-1, 4)
+    r00, r01, r02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
+    r10, r11, r12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
+    r20, r21, r22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]
+    tr = r00 + r11 + r22
+    on_w = tr > np.maximum(np.maximum(r00, r11), r22)
+    on_x = ~on_w & (r00 >= r11) & (r00 >= r22)
+    on_y = ~on_w & ~on_x & (r11 >= r22)
+    with np.errstate(invalid="ignore", divide="ignore"):  # (the branches not taken)
+        w = 0.5 * np.sqrt(1.0 + tr)
+        x = 0.5 * np.sqrt(1.0 + r00 - r11 - r22)
+        y = 0.5 * np.sqrt(1.0 - r00 + r11 - r22)
+        z = 0.5 * np.sqrt(1.0 - r00 - r11 + r22)
+        d = 4 * np.where(on_w, w, np.where(on_x, x, np.where(on_y, y, z)))
+        s01, s02, s12 = r01 + r10, r02 + r20, r12 + r21
+        a21, a02, a10 = r21 - r12, r02 - r20, r10 - r01
+        q = np.empty((R.shape[0], 4))
+        q[:, 0] = np.where(on_w, a21 / d, np.where(on_x, x, np.where(on_y, s01 / d, s02 / d)))
+        q[:, 1] = np.where(on_w, a02 / d, np.where(on_x, s01 / d, np.where(on_y, y, s12 / d)))
+        q[:, 2] = np.where(on_w, a10 / d, np.where(on_x, s02 / d, np.where(on_y, s12 / d, z)))
+        q[:, 3] = np.where(on_w, w, np.where(on_x, a21 / d, np.where(on_y, a02 / d, a10 / d)))
+    q /= np.sqrt(np.array([row.dot(row) for row in q]))[:, None]
+    flip = ~(q[:, 3] >= 0)
+    q[flip] = -q[flip]
+    return q
+
+
 def velocity_aligned_angles(R_inertial_from_body, com_velocity):
     """Roll, pitch, yaw of the x'-y'-z' frame of section 2.5 (figure 1B).
 

@@ -25,11 +25,14 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from snake_glider_sim.model.frames import quaternion_from_matrix
+from snake_glider_sim.model.frames import quaternions_from_matrices
+from snake_glider_sim.model.state import StateLayout
 from snake_glider_sim.ros import cdr, marker_codec, names, parameters, runtime, viz
+from snake_glider_sim.ros.bag import MAX_POSITION_M, valid_chain_state
 
 STATE_TOPIC = names.STATE_TOPIC
 MARKERS_TOPIC = "markers"
@@ -58,45 +61,81 @@ def _rgba(rgb, a=1.0):
     return (rgb[0] / 255.0, rgb[1] / 255.0, rgb[2] / 255.0, a)
 
 
+#: The markers' colours (r, g, b, a in 0..1).
+LINK_RGBA, DORSAL_RGBA, HEAD_RGBA = (_rgba(viz.VENTRAL_RGB), _rgba(viz.DORSAL_RGB),
+                                     _rgba(viz.HEAD_RGB))
+SPINE_RGBA, TRAIL_RGBA, FORCE_RGBA, WIND_RGBA = (_rgba(viz.SPINE_RGB), _rgba(viz.TRAIL_RGB),
+                                                 _rgba(viz.FORCE_RGB), _rgba(viz.WIND_RGB))
+
+
 def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCALE_M_PER_N,
                   delete_first=False):
     """The serialised MarkerArray of one ChainState (see the module docstring); ``trail`` is
     a sequence of past head positions (x, y, z), m."""
-    g = viz.state_geometry(msg)
-    out = marker_codec.MarkerArrayBytes(msg.header.frame_id or "world", msg.header.stamp.sec,
-                                        msg.header.stamp.nanosec)
+    stamp = msg.header.stamp
+    return markers_bytes(msg.header.frame_id or "world", stamp.sec, stamp.nanosec,
+                         viz.state_geometry(msg), viz.wind_vector(msg), trail, forces,
+                         force_scale_m_per_n, delete_first)
+
+
+def markers_bytes(frame_id, sec, nanosec, g, wind, trail=(), forces=True,
+                  force_scale_m_per_n=viz.FORCE_SCALE_M_PER_N, delete_first=False):
+    """:func:`build_markers` of a state's geometry ``g`` (viz.geometry) and wind (3,) m/s
+    (None: not drawn), stamped ``sec``, ``nanosec`` in ``frame_id``."""
+    out = marker_codec.MarkerArrayBytes(frame_id, sec, nanosec)
     if delete_first:
         out.add("", 0, marker_codec.ARROW, action=marker_codec.DELETEALL,
                 orientation=(0.0, 0.0, 0.0, 1.0), scale=(0.0, 0.0, 0.0))
-    for k in range(len(g["lengths"])):
-        out.add("links", k, marker_codec.CUBE, _rgba(viz.VENTRAL_RGB),
-                (g["lengths"][k], viz.CHORD_M, viz.DEPTH_M), g["centres"][k],
-                quaternion_from_matrix(g["frames"][k]))
+    # (Python floats of the same numbers: packing them is cheaper than NumPy scalars)
+    quaternions = quaternions_from_matrices(g["frames"]).tolist()
+    centres = g["centres"].tolist()
+    for k, length in enumerate(g["lengths"].tolist()):
+        out.add("links", k, marker_codec.CUBE, LINK_RGBA, (length, viz.CHORD_M, viz.DEPTH_M),
+                centres[k], quaternions[k])
     corners = viz.strip_corners(g["points"], g["normal"], viz.CHORD_M,
                                 0.5 * viz.DEPTH_M + DORSAL_LIFT_M, g["frames"])
-    out.add("dorsal", 0, marker_codec.TRIANGLE_LIST, _rgba(viz.DORSAL_RGB),
+    out.add("dorsal", 0, marker_codec.TRIANGLE_LIST, DORSAL_RGBA,
             points=corners[:, (0, 1, 2, 0, 2, 3)].reshape(-1, 3))
-    out.add("head", 0, marker_codec.SPHERE, _rgba(viz.HEAD_RGB), [2 * viz.HEAD_RADIUS_M] * 3,
+    out.add("head", 0, marker_codec.SPHERE, HEAD_RGBA, [2 * viz.HEAD_RADIUS_M] * 3,
             g["head"])
-    out.add("spine", 0, marker_codec.LINE_STRIP, _rgba(viz.SPINE_RGB), (0.004, 0.0, 0.0),
+    out.add("spine", 0, marker_codec.LINE_STRIP, SPINE_RGBA, (0.004, 0.0, 0.0),
             points=g["points"])
     if len(trail) >= 2:
-        out.add("trail", 0, marker_codec.LINE_STRIP, _rgba(viz.TRAIL_RGB), (0.01, 0.0, 0.0),
+        out.add("trail", 0, marker_codec.LINE_STRIP, TRAIL_RGBA, (0.01, 0.0, 0.0),
                 points=trail)
     if forces:
         origins, vectors = viz.force_arrows(g["points"], g["forces"], force_scale_m_per_n)
-        for k, (o, v) in enumerate(zip(origins, vectors)):
-            out.add("aero_force", k, marker_codec.ARROW, _rgba(viz.FORCE_RGB),
-                    (0.004, 0.008, 0.012), points=(o, o + v))
-    wind = viz.wind_vector(msg)
+        arrows = np.stack([origins, origins + vectors], axis=1)  # (tail, tip) per link
+        for k in range(arrows.shape[0]):
+            out.add("aero_force", k, marker_codec.ARROW, FORCE_RGBA, (0.004, 0.008, 0.012),
+                    points=arrows[k])
     if wind is not None:
         if any(wind):
-            out.add("wind", 0, marker_codec.ARROW, _rgba(viz.WIND_RGB), (0.006, 0.012, 0.02),
+            out.add("wind", 0, marker_codec.ARROW, WIND_RGBA, (0.006, 0.012, 0.02),
                     points=(g["head"], g["head"] + WIND_SCALE_S * wind))
         else:  # (still air: no arrow, and a gust's arrow removed)
-            out.add("wind", 0, marker_codec.ARROW, _rgba(viz.WIND_RGB), (0.006, 0.012, 0.02),
+            out.add("wind", 0, marker_codec.ARROW, WIND_RGBA, (0.006, 0.012, 0.02),
                     action=marker_codec.DELETE)
     return out.bytes()
+
+
+def simulator_state(decoder, data):
+    """(frame_id, sec, nanosec, geometry, wind) of ``data`` read from its bytes, when it is a
+    ChainState in the layout of ``decoder`` (cdr.StateEncoder: the simulator's own, for one
+    n_links) with every number finite and every point within bag.MAX_POSITION_M; else None
+    (deserialised and checked the general way: bag.valid_chain_state). The same markers
+    either way (test_marker_codec.py); this way costs ~10 us instead of ~190 at n = 20."""
+    got = decoder.decode(data)
+    if got is None:
+        return None
+    sec, nanosec, _, values = got
+    lay = decoder.layout
+    points = values[lay["link_points"]].reshape(-1, 3)
+    if sec < 0 or not np.all(np.isfinite(values)) or not np.all(np.abs(points) <= MAX_POSITION_M):
+        return None
+    g = viz.geometry(points, values[lay["orientation"]], values[lay["aero_force"]],
+                     values[lay["com_velocity"]])
+    return decoder.FRAME_ID, sec, nanosec, g, values[lay["wind_velocity"]]
 
 
 class MarkersNode(Node):
@@ -150,11 +189,14 @@ class MarkersNode(Node):
         self.trail_length = int(values["trail_length"])
         self.force_scale = float(values["force_scale_m_per_n"])
         self.forces = forces
-        self.trail = []
+        # The trail's points as the marker carries them (float64 x, y, z each, oldest
+        # first): appending one costs no conversion of the others (300 by default).
+        self.trail = bytearray()
         self.last_t = None  # stamp (s) of the last state seen
         self.last_n = None  # n_links of the last state displayed
         self.pending_delete = False  # a DELETEALL goes first in the next array
         self.last_slot = None  # floor(t * rate_hz) of the last published state
+        self._decoders = {}  # n_links -> cdr.StateEncoder (the simulator's own layout)
         self.published = 0
         self.pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 10)
         # Raw: a state that is not displayed costs only a look at its stamp (most of them at
@@ -196,29 +238,48 @@ class MarkersNode(Node):
         slot = math.floor(t * self.rate_hz + 1e-6)
         if slot == self.last_slot:
             return
+        fast = self._simulator_state(data)
+        if fast is not None:
+            return self._show(slot, *fast)
         from rclpy.serialization import deserialize_message
 
         self._on_state(deserialize_message(data, self._type), slot)
 
-    def _on_state(self, msg, slot):
-        from snake_glider_sim.ros.bag import valid_chain_state
+    def _simulator_state(self, data):
+        """simulator_state of ``data`` for the n_links of the last state displayed (None
+        before the first)."""
+        n = self.last_n
+        if n is None:
+            return None
+        decoder = self._decoders.get(n)
+        if decoder is None:
+            decoder = self._decoders[n] = cdr.StateEncoder(n, StateLayout(n).joint_names)
+        got = simulator_state(decoder, data)
+        return None if got is None else (n, *got)
 
+    def _on_state(self, msg, slot):
         if not valid_chain_state(msg):
             self.get_logger().warning("state with arrays inconsistent with n_links ignored",
                                       throttle_duration_sec=5.0)
             return
-        if self.last_n is not None and msg.n_links != self.last_n:
+        stamp = msg.header.stamp
+        self._show(slot, msg.n_links, msg.header.frame_id or "world", stamp.sec, stamp.nanosec,
+                   viz.state_geometry(msg), viz.wind_vector(msg))
+
+    def _show(self, slot, n_links, frame_id, sec, nanosec, g, wind):
+        """Publish the markers of a displayed state (its geometry ``g``, viz.geometry)."""
+        if self.last_n is not None and n_links != self.last_n:
             self.trail.clear()
             self.pending_delete = True
-        self.last_n = msg.n_links
+        self.last_n = n_links
         self.last_slot = slot
         restart, self.pending_delete = self.pending_delete, False
         if self.trail_length:
-            p = msg.link_points[0]
-            self.trail.append((p.x, p.y, p.z))
-            del self.trail[:-self.trail_length]
-        self.pub.publish(build_markers(msg, self.trail, self.forces, self.force_scale,
-                                       delete_first=restart))
+            self.trail += g["head"].astype("<f8").tobytes()
+            del self.trail[:-24 * self.trail_length]
+        trail = np.frombuffer(bytes(self.trail), "<f8").reshape(-1, 3)
+        self.pub.publish(markers_bytes(frame_id, sec, nanosec, g, wind, trail,
+                                       self.forces, self.force_scale, delete_first=restart))
         self.published += 1
 
     def close(self):

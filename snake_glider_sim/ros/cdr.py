@@ -133,14 +133,14 @@ def stamp_parts(t_s):
 class StateEncoder:
     """Serialised snake_glider_msgs/ChainState, sensor_msgs/JointState and rosgraph_msgs/Clock
     of a chain of ``n_links`` links from a vector of ``size`` numbers: those of
-    :meth:`model.stepper.ChainSimulator.outputs` (layout :func:`model.stepper.output_layout`)
+    :meth:`model.stepper.ChainSimulator.outputs` (layout :func:`model.state.output_layout`)
     followed by the wind velocity (3, ``layout["wind_velocity"]``): no Python message object,
     no per-field loop."""
 
     FRAME_ID = "world"
 
     def __init__(self, n_links, joint_names):
-        from snake_glider_sim.model.stepper import output_layout
+        from snake_glider_sim.model.state import output_layout
 
         # fast.outputs' numbers, then the wind at the stamp (inertial, m/s: the simulator
         # fills it from model.wind, fast.outputs does not).

@@ -71,6 +71,17 @@ class MarkerArrayBytes:
         self._header_head = _STAMP.pack(int(sec), int(nanosec)) + _string(frame_id)
         self._b = bytearray(b"\x00\x01\x00\x00\x00\x00\x00\x00")  # (count at 4, patched)
         self.count = 0
+        self._heads = {}  # ns -> header, ns and their padding (for a 4-aligned start)
+
+    def _head(self, ns):
+        head = self._heads.get(ns)
+        if head is None:
+            # (a marker starts 4-aligned: the padding inside depends only on the lengths)
+            head = bytearray(self._header_head)
+            head += _pad(len(head) + 4, 4) + _string(ns)
+            head += _pad(len(head) + 4, 4)
+            head = self._heads[ns] = bytes(head)
+        return head
 
     def add(self, ns, mid, kind, rgba=(0.0, 0.0, 0.0, 0.0), scale=(1.0, 1.0, 1.0),
             position=(0.0, 0.0, 0.0), orientation=(0.0, 0.0, 0.0, 1.0), points=None,
@@ -95,16 +106,20 @@ class MarkerArrayBytes:
             ADD, DELETE or DELETEALL.
         """
         b = self._b
-        b += _pad(len(b), 4) + self._header_head
-        b += _pad(len(b), 4) + _string(ns)
-        b += _pad(len(b), 4) + _IDS.pack(int(mid), int(kind), int(action))
-        b += _pad(len(b), 8)
+        b += bytes((4 - len(b)) % 4)  # (offsets count from the end of the 4-byte header)
+        b += self._head(ns)
+        b += _IDS.pack(int(mid), int(kind), int(action))
+        b += bytes((4 - len(b)) % 8)
         b += _POSE_SCALE_COLOR.pack(*position, *orientation, *scale, *rgba)
         b += bytes(9)   # lifetime (int32 sec, uint32 nanosec), frame_locked (false)
-        pts = np.zeros((0, 3)) if points is None else np.asarray(points, dtype="<f8")
-        b += _pad(len(b), 4) + struct.pack("<I", pts.shape[0])
-        if pts.shape[0]:
-            b += _pad(len(b), 8) + np.ascontiguousarray(pts).tobytes()
+        b += bytes((4 - len(b)) % 4)
+        if points is None:
+            b += b"\0\0\0\0"
+        else:
+            pts = np.ascontiguousarray(points, dtype="<f8")
+            b += struct.pack("<I", pts.shape[0])
+            if pts.shape[0]:
+                b += bytes((4 - len(b)) % 8) + pts.tobytes()
         b += _TAIL
         self.count += 1
 

@@ -173,16 +173,28 @@ def force_arrows(points, forces, scale_m_per_n=FORCE_SCALE_M_PER_N):
 
 def state_geometry(msg, chord_m=CHORD_M, depth_m=DEPTH_M):
     """Everything drawn of one ChainState, in the inertial frame: a dict of ``points``,
-    ``normal``, ``com``, ``head``, ``frames``, ``lengths``, ``centres``, ``forces``."""
-    points = chain_points(msg)
-    normal = dorsal_normal(msg)
+    ``normal``, ``com``, ``head``, ``frames``, ``lengths``, ``centres``, ``forces``,
+    ``com_velocity`` (:func:`geometry` of the message's arrays)."""
+    q = msg.orientation
+    return geometry(chain_points(msg), (q.x, q.y, q.z, q.w),
+                    np.array([_vec(f) for f in msg.aero_force], dtype=float),
+                    _vec(msg.com_velocity))
+
+
+def geometry(points, orientation, forces, com_velocity):
+    """:func:`state_geometry` of a state's numbers: ``points`` (n + 1, 3) joint positions,
+    m; ``orientation`` the link-1 quaternion (x, y, z, w); ``forces`` the aerodynamic force
+    per link (n * 3 numbers or none), N; ``com_velocity`` (3,), m/s."""
+    points = np.asarray(points, dtype=float)
+    x, y, z, w = orientation
+    normal = quaternion_matrix(x, y, z, w)[:, 2]
     frames, lengths = link_frames(points, normal)
     return {
         "points": points, "normal": normal, "com": centre_of_mass(points),
         "head": points[0], "frames": frames, "lengths": lengths,
         "centres": link_centres(points),
-        "forces": np.array([_vec(f) for f in msg.aero_force], dtype=float).reshape(-1, 3),
-        "com_velocity": _vec(msg.com_velocity),
+        "forces": np.asarray(forces, dtype=float).reshape(-1, 3),
+        "com_velocity": np.asarray(com_velocity, dtype=float),
     }
 
 

@@ -9,22 +9,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..state import output_layout  # noqa: F401  (the layout of outputs' vector)
 from .aero import link_aero, wind_body
-
-
-def output_layout(n_links):
-    """Slices of the vector :func:`outputs` fills, in the order of the ChainState fields."""
-    n, nj = n_links, n_links - 1
-    sizes = (("head_position", 3), ("orientation", 4), ("euler", 3), ("roll_pitch_yaw", 3),
-             ("head_velocity", 3), ("angular_velocity", 3), ("com_velocity", 3),
-             ("shape_angle", nj), ("shape_rate", nj), ("joint_position", nj),
-             ("joint_velocity", nj), ("joint_effort", nj), ("link_points", 3 * (n + 1)),
-             ("angle_of_attack", n), ("sweep", n), ("aero_force", 3 * n))
-    out, at = {}, 0
-    for name, size in sizes:
-        out[name] = slice(at, at + size)
-        at += size
-    return out
 
 
 @njit(cache=True)
