@@ -19,6 +19,12 @@ from snake_glider_sim.ros import cdr, names, parameters, runtime
 
 from .controller_node import ControllerNode
 
+#: The kinematic gait prepares the trajectory of the next state when the last two states
+#: were at most this far apart in sim time, ns (the simulator's slowest rate: 0.1 Hz).
+MAX_PREPARED_PERIOD_NS = 10_000_000_000
+#: Largest stamp second a message carries (int32).
+MAX_STAMP_SEC = 2**31 - 1
+
 
 class LQRNode(ControllerNode):
     """Equation (5) about the model's default fixed point."""
@@ -125,6 +131,8 @@ class KinematicGaitNode(ControllerNode):
             self.trajectory_pub = self.create_publisher(JointTrajectory,
                                                         names.TRAJECTORY_TOPIC, 10)
             self._trajectory_encoders = {}
+            self._next = None  # (sec, nanosec, t, gait, model, bytes) of the expected state
+            self._last_stamp_ns = None
 
     def build(self, model):
         self.gait = self._gait(model, self.cfg)
@@ -146,18 +154,50 @@ class KinematicGaitNode(ControllerNode):
     def publish_command(self, sec, nanosec, t, x):
         if self.cfg["command_interface"] == "joint_command":
             return super().publish_command(sec, nanosec, t, x)
-        # (all points at once, the first at t itself: row k the same numbers as values() at
-        # t + ahead_s[k], the state's command first; the joint matrix applied as one product)
+        # The wave depends on time only: the trajectory of the state expected next was made
+        # after the last one was sent (_prepare_next), so that a lockstep simulator waiting
+        # for it does not wait for the arithmetic too. Taken only when the stamp, the time
+        # and the wave are the ones it was made for; else made now (the same bytes).
+        ready, self._next = self._next, None
+        if ready is not None and ready[:3] == (sec, nanosec, t) and ready[3] is self.gait \
+                and ready[4] is self.model:
+            data = ready[5]
+        else:
+            data = self._trajectory_bytes(sec, nanosec, t)
+        if data is None:
+            return self._refuse("law", "the law gives a non-finite command for this state")
+        self.trajectory_pub.publish(data)
+        self.after_command(sec, nanosec)
+        self._prepare_next(sec, nanosec)
+
+    def _trajectory_bytes(self, sec, nanosec, t):
+        """The JointTrajectory bytes for a state stamped (sec, nanosec) at time t (s): points
+        every trajectory_step_s from t, the first the state's command; None if non-finite."""
+        # (all points at once: row k the same numbers as values() at t + ahead_s[k]; the
+        # joint matrix applied as one product)
         L_T = self.model.joint_matrix.T
         arrays = [v @ L_T for v in self.gait.at_times(t + self.ahead_s)]
         if not all(np.all(np.isfinite(a)) for a in arrays):
-            return self._refuse("law", "the law gives a non-finite command for this state")
+            return None
         enc = self._trajectory_encoders.get(self.model.n)
         if enc is None:
             enc = self._trajectory_encoders[self.model.n] = cdr.TrajectoryEncoder(
                 self.model.joint_names, self.ahead_s)
-        self.trajectory_pub.publish(enc.encode(sec, nanosec, *arrays))
-        self.after_command(sec, nanosec)
+        return enc.encode(sec, nanosec, *arrays)
+
+    def _prepare_next(self, sec, nanosec):
+        """Make the trajectory of the state one period (the last two stamps apart) later."""
+        stamp_ns = sec * 1_000_000_000 + nanosec
+        last, self._last_stamp_ns = self._last_stamp_ns, stamp_ns
+        if last is None or not 0 < stamp_ns - last <= MAX_PREPARED_PERIOD_NS:
+            return
+        next_sec, next_nanosec = divmod(2 * stamp_ns - last, 1_000_000_000)
+        if next_sec > MAX_STAMP_SEC:
+            return
+        # (the time as the node computes it from a state's stamp: _on_state_values)
+        t = next_sec + next_nanosec * 1e-9
+        self._next = (next_sec, next_nanosec, t, self.gait, self.model,
+                      self._trajectory_bytes(next_sec, next_nanosec, t))
 
 
 def lqr_main(argv=None):

@@ -204,7 +204,33 @@ def test_lockstep_glide_is_the_same_with_trajectories_and_with_commands(tmp_path
     a, b = (without_repeats(_states_of(bags[k])) for k in ("joint_trajectory", "joint_command"))
     assert len(a) == len(b) == 101  # the initial state, then 100 steps
     assert a == b
+    _each_trajectory_is_the_gait_at_its_stamp(bags["joint_trajectory"])
     _field_tools_read_the_trajectories(bags["joint_trajectory"], counts, tmp_path)
+
+
+def _each_trajectory_is_the_gait_at_its_stamp(folder):
+    """Every recorded trajectory holds, bit for bit, the gait at its stamp's time plus each
+    point's offset (the node prepares the next state's trajectory ahead of it: a stale or
+    mistimed one would show here)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from snake_glider_sim.model import ChainModel, TravellingWaveGait
+
+    model = ChainModel(5)
+    gait, L = TravellingWaveGait(5, 1.6), model.joint_matrix
+    checked = 0
+    with open(bag_mcap(folder), "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, _, _, msg in reader.iter_decoded_messages(topics=["/joint_trajectory"]):
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            for k, point in enumerate(msg.points):
+                th, thd, thdd = gait(t + 0.05 * k)
+                for got, want in ((point.positions, L @ th), (point.velocities, L @ thd),
+                                  (point.accelerations, L @ thdd)):
+                    assert np.array_equal(np.asarray(got), want), (t, k)
+            checked += 1
+    assert checked >= 100
 
 
 def _field_tools_read_the_trajectories(folder, counts, tmp_path):
