@@ -134,17 +134,24 @@ class CpuSampler:
 
     def _run(self, every_s):
         me = os.getpid()
+        nodes = {}  # pid -> node name: this process's children that run a node
+        next_scan = 0.0
         while not self._stop.is_set():
             now = time.time()
+            if now >= next_scan:
+                # (new children: a walk over /proc, ~100 entries, once a second; every 0.1 s
+                # it cost the sampled run a few per cent of a core)
+                next_scan = now + 1.0
+                for name in os.listdir("/proc"):
+                    if name.isdigit() and int(name) not in nodes:
+                        got = self._cpu(int(name))
+                        exe = self._name(int(name)) if got and got[1] == me else None
+                        if exe:
+                            nodes[int(name)] = exe
             cpu = {"this process (glide's monitor)": sum(os.times()[:2])}
-            for name in os.listdir("/proc"):
-                if not name.isdigit():
-                    continue
-                got = self._cpu(int(name))
-                if got is None or got[1] != me:
-                    continue
-                exe = self._name(int(name))
-                if exe:
+            for pid, exe in nodes.items():
+                got = self._cpu(pid)
+                if got is not None:
                     cpu[exe] = cpu.get(exe, 0.0) + got[0]
             self.samples.append((now, cpu))
             self._stop.wait(every_s)
