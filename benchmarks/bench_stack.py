@@ -492,6 +492,11 @@ def main():
     if not 1 <= args.runs <= 25:
         ap.error(f"--runs must be 1..25, got {args.runs}")
     os.makedirs(OUT, exist_ok=True)
+    # The nodes run this checkout's code: started through the venv's entry scripts they
+    # would import the checkout the venv was installed from (an editable install), which
+    # is not this one when a second worktree is benchmarked with the first one's venv.
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        [REPO] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
     load0 = os.getloadavg()
     print(f"stack benchmark on {os.cpu_count()} cores; load average at start "
           f"{load0[0]:.2f} (1 min)", flush=True)
