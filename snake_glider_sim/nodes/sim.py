@@ -377,8 +377,11 @@ class SimNode(Node):
             return  # (cannot happen for a checked initial state; never publish NaN)
         state, joints, clock = self.outputs.state_bytes(sim.t, status, sim.steps, values)
         t1 = time.perf_counter()
-        self.outputs.publish(sim.t, values, state, clock, status)
+        self.outputs.publish_state(state, clock)
+        # (counted as soon as it is out: a stop signal during the rest of the period makes
+        # the next publish raise, and a recorded state must not go uncounted)
         self.published += 1
+        self.outputs.publish_views(sim.t, values, state, status)
         self._last_publish_wall = time.monotonic()
         self.commands.refused_since_state = False  # (refusals since this state count)
         self.outputs.joint_pub.publish(joints)

@@ -121,15 +121,18 @@ class SimOutputs:
         """(ChainState, JointState, Clock) bytes of the core's numbers ``values``."""
         return self.encoder.encode(t_s, status, step, values)
 
-    def publish(self, t_s, values, state, clock, status):
-        """Publish one state's bytes (state_bytes; ``status`` its ChainState status) but its
-        JointState, which the caller publishes last: /clock, the state, state_display (the
-        first state of each display interval and any whose status differs from the last
-        displayed one), TF and odometry (of ``values``), the Rerun log."""
-        # /clock first: a use_sim_time recorder then stamps this state with its own time.
+    def publish_state(self, state, clock):
+        """Publish one state's bytes (state_bytes): /clock first (a use_sim_time recorder then
+        stamps this state with its own time), then the state."""
         if self.clock_pub is not None:
             self.clock_pub.publish(clock)
         self.state_pub.publish(state)
+
+    def publish_views(self, t_s, values, state, status):
+        """After publish_state, what else shows that state (``status`` its ChainState status)
+        but its JointState, which the caller publishes last: state_display (the first state
+        of each display interval and any whose status differs from the last displayed one),
+        TF and odometry (of ``values``), the Rerun log."""
         if self.display_pub is not None:
             if self._display_last_t is not None and t_s < self._display_last_t - 1e-9:
                 self._display_slot = None  # (time went back: a reset; start over)
