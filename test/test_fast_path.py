@@ -134,6 +134,24 @@ def test_compiled_outputs_equal_reference_telemetry(n, aero):
     assert not fast.outputs(model._plant, bad, np.zeros(n - 1), out)
 
 
+@pytest.mark.parametrize("n", [2, 3, 20, 100])
+def test_torque_map_solve_is_lapacks_bit_for_bit(n):
+    """The inverse dynamics' last step (D tau = gen, D = L^T: back substitution in the kernel)
+    gives LAPACK's numbers (numpy.linalg.solve, which it replaced) bit for bit, over many
+    magnitudes and signs; and the matrix it assumes is the plant's."""
+    from snake_glider_sim.model.kernels.dynamics import solve_torque_map
+    from snake_glider_sim.model.plant import joint_matrix
+
+    D = ChainModel(n)._plant.torque_map
+    assert np.array_equal(D, joint_matrix(n).T)
+    rng = np.random.default_rng(n)
+    for _ in range(200):
+        gen = rng.normal(size=n - 1) * 10.0 ** rng.integers(-8, 8, size=n - 1)
+        tau = np.empty(n - 1)
+        solve_torque_map(gen, tau)
+        assert np.array_equal(tau.view(np.uint64), np.linalg.solve(D, gen).view(np.uint64))
+
+
 def test_tableau_is_scipys_rk45():
     assert np.allclose(dopri._C, RK45.C, rtol=0, atol=1e-16)
     assert np.allclose(dopri._A, RK45.A[:, :5], rtol=0, atol=1e-15)

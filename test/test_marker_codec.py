@@ -76,6 +76,46 @@ def test_marker_bytes_are_rclpys_bytes(frame):
                                rtol=1e-7)   # (float32)
 
 
+def test_a_group_of_markers_is_the_bytes_of_each_added_in_turn():
+    """MarkerArrayBytes.add_many (a chain's links and force arrows from one template) gives
+    the bytes of add() of each marker in turn: at every start alignment (markers of odd
+    lengths before it), frame and namespace lengths, with and without points and the
+    default pose, and the template of one layout reused for new numbers and stamps."""
+    rng = np.random.default_rng(11)
+    cases = 0
+    for frame in ("world", "w", "robot_1/world_frame"):
+        for before in range(9):
+            for ns, kind, count, n_points in (("links", mc.CUBE, 20, None), ("x", mc.ARROW, 3, 2),
+                                              ("", mc.CUBE, 1, 0), ("aero_force", mc.ARROW, 2, 5)):
+                for _ in range(2):  # (the second time from the cached template)
+                    sec, nsec = int(rng.integers(0, 2**31 - 1)), int(rng.integers(0, 10**9))
+                    rgba = tuple(rng.uniform(0, 1, 4))
+                    scales, positions = rng.normal(size=(count, 3)), rng.normal(size=(count, 3))
+                    quats = rng.normal(size=(count, 4))
+                    points = None if n_points is None else rng.normal(size=(count, n_points, 3))
+                    one, many = (mc.MarkerArrayBytes(frame, sec, nsec) for _ in range(2))
+                    for w in (one, many):
+                        for k in range(before):
+                            w.add("p" * k, k, mc.SPHERE, points=np.ones((k % 3, 3)))
+                    for k in range(count):
+                        one.add(ns, k, kind, rgba, scales[k], positions[k], quats[k],
+                                None if points is None else points[k])
+                    many.add_many(ns, kind, rgba, scales, positions, quats, points)
+                    for w in (one, many):
+                        w.add("after", 1, mc.SPHERE)
+                    assert many.bytes() == one.bytes(), (frame, before, ns)
+                    one, many = (mc.MarkerArrayBytes(frame, sec, nsec) for _ in range(2))
+                    for k in range(count):
+                        one.add(ns, k, kind, rgba, scales[k])
+                    many.add_many(ns, kind, rgba, scales)
+                    assert many.bytes() == one.bytes()
+                    cases += 1
+    assert cases == 3 * 9 * 4 * 2
+    empty = mc.MarkerArrayBytes("world", 1, 2)
+    empty.add_many("links", mc.CUBE, (1.0, 1.0, 1.0, 1.0), np.empty((0, 3)))
+    assert empty.count == 0 and empty.bytes() == mc.MarkerArrayBytes("world", 1, 2).bytes()
+
+
 def test_the_nodes_arrays_are_rclpys_and_hold_the_chain():
     """build_markers of a real state (a 3-link and a 20-link chain, trail, wind, DELETEALL)
     read back by rclpy: every marker the node draws, in the state's frame and stamp."""
@@ -138,6 +178,14 @@ def test_quaternions_of_many_matrices_are_those_of_each_bit_for_bit():
     both = quaternions_from_matrices(bad), np.array([quaternion_from_matrix(r) for r in bad])
     assert np.array_equal(*both, equal_nan=True)
     assert quaternions_from_matrices(np.empty((0, 3, 3))).shape == (0, 4)
+    # Every row on the w branch (a chain's links: the one-branch way), and one row not.
+    near = Rotation.from_rotvec(rng.normal(scale=0.6, size=(2000, 3))).as_matrix()
+    near = near[np.trace(near, axis1=1, axis2=2)
+                > np.max(np.diagonal(near, axis1=1, axis2=2), axis=1)]
+    assert len(near) > 1000
+    for R in (near, np.concatenate([near[:20], [np.diag([1.0, -1, -1])]])):
+        one = np.array([quaternion_from_matrix(r) for r in R])
+        assert np.array_equal(quaternions_from_matrices(R).view(np.uint64), one.view(np.uint64))
 
 
 def test_the_simulators_bytes_give_the_markers_of_the_message_and_bad_numbers_go_the_general_way():

@@ -68,6 +68,10 @@ SPINE_RGBA, TRAIL_RGBA, FORCE_RGBA, WIND_RGBA = (_rgba(viz.SPINE_RGB), _rgba(viz
                                                  _rgba(viz.FORCE_RGB), _rgba(viz.WIND_RGB))
 
 
+#: The force arrows' shaft diameter, head diameter and head length, m.
+ARROW_SCALE_M = (0.004, 0.008, 0.012)
+
+
 def build_markers(msg, trail=(), forces=True, force_scale_m_per_n=viz.FORCE_SCALE_M_PER_N,
                   delete_first=False):
     """The serialised MarkerArray of one ChainState (see the module docstring); ``trail`` is
@@ -86,12 +90,11 @@ def markers_bytes(frame_id, sec, nanosec, g, wind, trail=(), forces=True,
     if delete_first:
         out.add("", 0, marker_codec.ARROW, action=marker_codec.DELETEALL,
                 orientation=(0.0, 0.0, 0.0, 1.0), scale=(0.0, 0.0, 0.0))
-    # (Python floats of the same numbers: packing them is cheaper than NumPy scalars)
-    quaternions = quaternions_from_matrices(g["frames"]).tolist()
-    centres = g["centres"].tolist()
-    for k, length in enumerate(g["lengths"].tolist()):
-        out.add("links", k, marker_codec.CUBE, LINK_RGBA, (length, viz.CHORD_M, viz.DEPTH_M),
-                centres[k], quaternions[k])
+    lengths = g["lengths"]
+    scales = np.empty((lengths.shape[0], 3))
+    scales[:, 0], scales[:, 1], scales[:, 2] = lengths, viz.CHORD_M, viz.DEPTH_M
+    out.add_many("links", marker_codec.CUBE, LINK_RGBA, scales, g["centres"],
+                 quaternions_from_matrices(g["frames"]))
     corners = viz.strip_corners(g["points"], g["normal"], viz.CHORD_M,
                                 0.5 * viz.DEPTH_M + DORSAL_LIFT_M, g["frames"])
     out.add("dorsal", 0, marker_codec.TRIANGLE_LIST, DORSAL_RGBA,
@@ -106,9 +109,8 @@ def markers_bytes(frame_id, sec, nanosec, g, wind, trail=(), forces=True,
     if forces:
         origins, vectors = viz.force_arrows(g["points"], g["forces"], force_scale_m_per_n)
         arrows = np.stack([origins, origins + vectors], axis=1)  # (tail, tip) per link
-        for k in range(arrows.shape[0]):
-            out.add("aero_force", k, marker_codec.ARROW, FORCE_RGBA, (0.004, 0.008, 0.012),
-                    points=arrows[k])
+        out.add_many("aero_force", marker_codec.ARROW, FORCE_RGBA,
+                     np.broadcast_to(ARROW_SCALE_M, (arrows.shape[0], 3)), points=arrows)
     if wind is not None:
         if any(wind):
             out.add("wind", 0, marker_codec.ARROW, WIND_RGBA, (0.006, 0.012, 0.02),

@@ -68,7 +68,8 @@ class MarkerArrayBytes:
     """
 
     def __init__(self, frame_id, sec, nanosec):
-        self._header_head = _STAMP.pack(int(sec), int(nanosec)) + _string(frame_id)
+        self.frame_id, self.sec, self.nanosec = frame_id, int(sec), int(nanosec)
+        self._header_head = _STAMP.pack(self.sec, self.nanosec) + _string(frame_id)
         self._b = bytearray(b"\x00\x01\x00\x00\x00\x00\x00\x00")  # (count at 4, patched)
         self.count = 0
         self._heads = {}  # ns -> header, ns and their padding (for a 4-aligned start)
@@ -123,7 +124,104 @@ class MarkerArrayBytes:
         b += _TAIL
         self.count += 1
 
+    def add_many(self, ns, kind, rgba, scales, positions=None, orientations=None,
+                 points=None):
+        """Append ``len(scales)`` markers of one namespace, type and colour, ids 0, 1, ...,
+        action ADD: the bytes of :meth:`add` of each in turn (test_marker_codec.py), from a
+        template of the group with the numbers put in (a chain's links and force arrows:
+        one NumPy scatter instead of a dozen packs per marker).
+
+        Parameters
+        ----------
+        ns : str
+        kind : int
+        rgba : 4 floats, 0..1
+        scales : (k, 3) array_like, m
+        positions : (k, 3) array_like, optional
+            Zeros if not given, m.
+        orientations : (k, 4) array_like, optional
+            Quaternions x, y, z, w; the identity if not given.
+        points : (k, m, 3) array_like, optional
+            Each marker's points (the same number for all), m.
+        """
+        scales = np.asarray(scales, dtype=np.float64).reshape(-1, 3)
+        count = scales.shape[0]
+        if count == 0:
+            return
+        per = None if points is None else np.asarray(points, dtype=np.float64).reshape(
+            count, -1)
+        key = (len(self._b) % 8, self.frame_id, ns, int(kind),
+               tuple(float(c) for c in rgba), count, None if per is None else per.shape[1])
+        group = _GROUPS.get(key)
+        if group is None:
+            group = _GROUPS[key] = _Group(key)
+        buf = bytearray(group.template)
+        f64 = np.frombuffer(buf, "<f8", offset=group.f64_at,
+                            count=(len(buf) - group.f64_at) // 8)
+        f64[group.scale] = scales
+        f64[group.position] = 0.0 if positions is None else positions
+        f64[group.orientation] = _IDENTITY if orientations is None else orientations
+        if per is not None:
+            f64[group.points] = per
+        u32 = np.frombuffer(buf, "<u4", offset=group.u32_at,
+                            count=(len(buf) - group.u32_at) // 4)
+        u32[group.sec] = self.sec & 0xFFFFFFFF
+        u32[group.nanosec] = self.nanosec
+        self._b += buf
+        self.count += count
+
     def bytes(self):
         """The serialised MarkerArray."""
         struct.pack_into("<I", self._b, 4, self.count)
         return bytes(self._b)
+
+
+#: Templates of marker groups (MarkerArrayBytes.add_many), by layout: the start's offset
+#: modulo 8, frame, namespace, type, colour, count, numbers of points.
+_GROUPS = {}
+_IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+#: Group templates kept at most (a node draws a few layouts; a reader of many frames or
+#: chains must not grow this without bound).
+_MAX_GROUPS = 256
+
+
+class _Group:
+    """The bytes of a group of markers made by MarkerArrayBytes.add with unique sentinel
+    numbers, and where each number went (indices into the buffer's float64 and uint32 words,
+    the alignment of the group's start kept)."""
+
+    _SEC, _NSEC = 0x3A5C0001, 0x3A5C0003
+
+    def __init__(self, key):
+        start, frame_id, ns, kind, rgba, count, n_points = key
+        if len(_GROUPS) >= _MAX_GROUPS:
+            _GROUPS.clear()
+        per = 10 + (n_points or 0)  # scale, position, orientation, points
+        sentinels = 1.0e300 * (1.0 + (np.arange(count * per) + 1.0) * 2.0 ** -30)
+        values = sentinels.reshape(count, per)
+        scratch = MarkerArrayBytes(frame_id, self._SEC, self._NSEC)
+        scratch._b = bytearray(start)  # (the same offsets modulo 8 as the real array)
+        for k in range(count):
+            v = values[k].tolist()
+            scratch.add(ns, k, kind, rgba, v[0:3], v[3:6], v[6:10],
+                        None if n_points is None else np.reshape(v[10:], (-1, 3)))
+        self.template = bytes(scratch._b[start:])
+        # XCDR1 aligns from the end of the 4-byte header: in the group's own bytes, the
+        # float64 words start at (4 - start) modulo 8 and the uint32 words at that modulo 4.
+        self.f64_at = (4 - start) % 8
+        self.u32_at = (4 - start) % 4
+        f64 = np.frombuffer(self.template, "<f8", offset=self.f64_at,
+                            count=(len(self.template) - self.f64_at) // 8)
+        hits = f64[:, None] == sentinels[None, :]
+        if not np.all(hits.sum(axis=0) == 1):
+            raise RuntimeError("marker group template: a sentinel number was not found once")
+        index = np.argmax(hits, axis=0).reshape(count, per)
+        self.scale, self.position = index[:, 0:3], index[:, 3:6]
+        self.orientation, self.points = index[:, 6:10], index[:, 10:]
+        u32 = np.frombuffer(self.template, "<u4", offset=self.u32_at,
+                            count=(len(self.template) - self.u32_at) // 4)
+        self.sec = np.nonzero(u32[:-1] == self._SEC)[0]
+        self.sec = self.sec[u32[self.sec + 1] == self._NSEC]
+        if self.sec.size != count:
+            raise RuntimeError("marker group template: a sentinel stamp was not found once")
+        self.nanosec = self.sec + 1

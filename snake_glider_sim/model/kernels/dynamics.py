@@ -100,10 +100,15 @@ def _mass_and_drift(p, x, ws, t, wind, full=True):
         I11 = Ie * ey * ey + Ic * cy * cy
         I22 = Ib
         # M += m J^T J + Jw^T I Jw (Jw: identity on omega, z on this link's shape rate).
+        # (Rows of J and M as their own arrays, column a of J in locals: the compiler cannot
+        # tell that M and J do not overlap, and reloaded J[., a] after every store to M.)
+        J0, J1, J2 = J[0], J[1], J[2]
         for a in range(min(ncol, rows)):
+            j0a, j1a, j2a = J0[a], J1[a], J2[a]
+            Ma = M[a]
             for b in range(a, ncol):
-                s = J[0, a] * J[0, b] + J[1, a] * J[1, b] + J[2, a] * J[2, b]
-                M[a, b] += m * s
+                s = j0a * J0[b] + j1a * J1[b] + j2a * J2[b]
+                Ma[b] += m * s
         M[3, 3] += I00
         M[3, 4] += I01
         M[4, 4] += I11
@@ -313,4 +318,18 @@ def prescribed_torque_wind(p, x, theta_ddot, t, wind):
         for q in range(nj):
             s += M0[6 + k, 6 + q] * theta_ddot[q]
         gen[k] = s
-    return np.linalg.solve(p.torque_map, gen)
+    tau = np.empty(nj)
+    solve_torque_map(gen, tau)
+    return tau
+
+
+@leaf
+def solve_torque_map(gen, tau):
+    """tau (N m) with D tau = gen, D = L^T (plant.joint_matrix: 1 on the diagonal, -1 above
+    it): back substitution, tau_k = gen_k + tau_(k+1), the arithmetic of LAPACK's LU solve
+    of this matrix (no pivoting: nothing below the diagonal) without its general machinery
+    (test_fast_path.py holds the two equal bit for bit)."""
+    nj = gen.size
+    tau[nj - 1] = gen[nj - 1]
+    for k in range(nj - 2, -1, -1):
+        tau[k] = gen[k] + tau[k + 1]
