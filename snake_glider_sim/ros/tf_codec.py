@@ -112,6 +112,7 @@ class RobotEncoder:
                                       layout["head_velocity"].stop),
                             np.arange(layout["angular_velocity"].start,
                                       layout["angular_velocity"].stop)]
+        self._odom_values = np.r_[self._pose, self._twist]
         self._q = layout["joint_position"]
         self._tf_doubles = np.empty(7 + 2 * (model.n - 1))
 
@@ -125,7 +126,7 @@ class RobotEncoder:
         d[7::2] = np.sin(half)  # (quaternion z, w of a rotation about z: robot_description)
         d[8::2] = np.cos(half)
         return (self.tf.encode(sec, nsec, d),
-                self.odom.encode(sec, nsec, np.r_[values[self._pose], values[self._twist]]))
+                self.odom.encode(sec, nsec, values[self._odom_values]))
 
 
 def static_transforms_msg(t_s, frame_prefix=""):
