@@ -212,10 +212,14 @@ class _Group:
         self.u32_at = (4 - start) % 4
         f64 = np.frombuffer(self.template, "<f8", offset=self.f64_at,
                             count=(len(self.template) - self.f64_at) // 8)
-        hits = f64[:, None] == sentinels[None, :]
-        if not np.all(hits.sum(axis=0) == 1):
+        # (the sentinels rise: each word's candidate by bisection, memory linear in the size)
+        at = np.minimum(np.searchsorted(sentinels, f64), sentinels.size - 1)
+        word = np.nonzero(sentinels[at] == f64)[0]
+        if word.size != sentinels.size or np.any(np.bincount(at[word]) != 1):
             raise RuntimeError("marker group template: a sentinel number was not found once")
-        index = np.argmax(hits, axis=0).reshape(count, per)
+        index = np.empty(sentinels.size, np.int64)
+        index[at[word]] = word
+        index = index.reshape(count, per)
         self.scale, self.position = index[:, 0:3], index[:, 3:6]
         self.orientation, self.points = index[:, 6:10], index[:, 10:]
         u32 = np.frombuffer(self.template, "<u4", offset=self.u32_at,
