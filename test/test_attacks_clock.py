@@ -4,7 +4,7 @@ and the node died with a traceback; now the clock is refused (logged once, count
 node goes on. (The recorder's own log times: test_attacks_record.py.)"""
 import pytest
 
-from ros_helpers import Monitor, new_domain, start, stop
+from ros_helpers import Monitor, call_service, new_domain, start, stop
 from ros_helpers import spin_for as _spin_for
 
 pytestmark = pytest.mark.ros
@@ -15,6 +15,7 @@ NODES = [("snake_glider_control", "lqr"), ("snake_glider_control", "kinematic_ga
 
 @pytest.mark.parametrize("package, exe", NODES, ids=[e for _, e in NODES])
 def test_forged_clock_is_refused_and_the_node_lives(tmp_path, package, exe):
+    from rcl_interfaces.srv import ListParameters
     from rosgraph_msgs.msg import Clock
 
     domain = new_domain()
@@ -24,6 +25,17 @@ def test_forged_clock_is_refused_and_the_node_lives(tmp_path, package, exe):
     pub = mon.node.create_publisher(Clock, "/clock", 10)
     try:
         while pub.get_subscription_count() < 1 and proc.poll() is None:
+            _spin_for(mon, 0.1)
+        # The node spins (it answers a service) and takes /clock from us (a second of
+        # plausible clocks first): rclpy's /clock reader is best effort with one message
+        # kept, and what came while the node was still being built, or before its reader
+        # knew our writer, was lost (seen once on a loaded machine: the first three values,
+        # -5 s among them, never reached the node).
+        call_service(mon, ListParameters, f"/{exe}/list_parameters", ListParameters.Request())
+        for _ in range(10):
+            msg = Clock()
+            msg.clock.sec = 1
+            pub.publish(msg)
             _spin_for(mon, 0.1)
         for sec in (5, -5, 2**31 - 1, 3, -2**31, 4):
             msg = Clock()
