@@ -154,6 +154,8 @@ class MarkerArrayBytes:
                tuple(float(c) for c in rgba), count, None if per is None else per.shape[1])
         group = _GROUPS.get(key)
         if group is None:
+            if len(_GROUPS) >= _MAX_GROUPS:
+                _GROUPS.clear()
             group = _GROUPS[key] = _Group(key)
         buf = bytearray(group.template)
         f64 = np.frombuffer(buf, "<f8", offset=group.f64_at,
@@ -194,8 +196,6 @@ class _Group:
 
     def __init__(self, key):
         start, frame_id, ns, kind, rgba, count, n_points = key
-        if len(_GROUPS) >= _MAX_GROUPS:
-            _GROUPS.clear()
         per = 10 + (n_points or 0)  # scale, position, orientation, points
         sentinels = 1.0e300 * (1.0 + (np.arange(count * per) + 1.0) * 2.0 ** -30)
         values = sentinels.reshape(count, per)
