@@ -33,6 +33,7 @@ from snake_glider_sim.model.frames import quaternions_from_matrices
 from snake_glider_sim.model.state import StateLayout
 from snake_glider_sim.ros import cdr, marker_codec, names, parameters, runtime, viz
 from snake_glider_sim.ros.bag import MAX_POSITION_M, valid_chain_state
+from snake_glider_sim.ros.hot_loop import HotLoop
 
 STATE_TOPIC = names.STATE_TOPIC
 MARKERS_TOPIC = "markers"
@@ -46,9 +47,9 @@ DORSAL_LIFT_M = 0.0005
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500,
                        reliability=ReliabilityPolicy.RELIABLE)
 #: The states are not taken one callback each (a wake-up of this process per state, next to a
-#: lockstep simulator on few cores) but in batches, POLL_HZ times per wall second: a wall
-#: timer takes every queued state, looks at its stamp (raw bytes) and deserialises only those
-#: that are displayed. Latency of the live markers <= 1 / POLL_HZ.
+#: lockstep simulator on few cores) but in batches, POLL_HZ times per wall second: the node's
+#: own loop (ros/hot_loop.py) takes every queued state, looks at its stamp (raw bytes) and
+#: deserialises only those that are displayed. Latency of the live markers <= 1 / POLL_HZ.
 POLL_HZ = 50.0
 PARAMETERS = {  # name: (default, lo, hi, description)
     "rate_hz": (30.0, 0.1, 1000.0, "display rate in sim time, Hz"),
@@ -204,13 +205,16 @@ class MarkersNode(Node):
         # Raw: a state that is not displayed costs only a look at its stamp (most of them at
         # 100 Hz of states and 30 Hz of display); the displayed ones are deserialised. The
         # subscription belongs to a second node that no executor spins: its states wait in
-        # the reader's queue until the poll timer takes them (see POLL_HZ).
+        # the reader's queue until the poll takes them (see POLL_HZ).
         self._type = ChainState
         self._reader = Node("markers_state_reader", context=self.context,
                             start_parameter_services=False)
         self._sub = self._reader.create_subscription(ChainState, STATE_TOPIC, lambda m: None,
                                                      STATE_QOS, raw=True)
-        self.create_timer(1.0 / POLL_HZ, runtime.guarded(self, self._poll))
+        # (by the node's own loop, not a timer of the executor: see nodes/record.py)
+        self.hot_loop = HotLoop(self, runtime.guarded(self, self._poll),
+                                housekeeping_s=1.0 / POLL_HZ)
+        self.hot_loop.active = True
         self.get_logger().info(f"markers of {self.resolve_topic_name(STATE_TOPIC)} on "
                                f"{self.resolve_topic_name(MARKERS_TOPIC)} at "
                                f"{self.rate_hz:g} Hz of sim time")

@@ -7,11 +7,12 @@ timeline; without, the wall time of its reception. The publish time is the sende
 
 Taking the messages: not one executor callback per message (each a wake-up of this process,
 ~0.35 ms of CPU next to a lockstep simulator on few cores: benchmarks/bench_stack.py) but in
-batches, POLL_HZ times a wall second: a timer takes every queued message of every topic,
-orders them by their DDS reception time and writes them. The log time does not depend on
-when the batch is taken: it is computed from the reception times (the clock value in effect
-at each reception, as the node's clock would have read it in a callback then). The readers'
-queues (QOS, 1000 deep) hold ~1 s of a 1 kHz stack between two polls.
+batches, POLL_HZ times a wall second: the node's own loop (ros/hot_loop.py) takes every
+queued message of every topic, orders them by their DDS reception time and writes them. The
+log time does not depend on when the batch is taken: it is computed from the reception times
+(the clock value in effect at each reception, as the node's clock would have read it in a
+callback then). The readers' queues (QOS, 1000 deep) hold ~1 s of a 1 kHz stack between two
+polls.
 
 Outputs are never overwritten by accident: an existing ``output`` is refused unless
 ``overwrite:=true``; the default name ``bags/rosbag2_YYYY_MM_DD-HH_MM_SS`` is created
@@ -51,6 +52,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from snake_glider_sim.ros import cdr, names, parameters, runtime
 from snake_glider_sim.ros.bag_schema import import_type, qos_dict, schema_text, to_yaml, type_hash
 from snake_glider_sim.ros.cdr import clock_ns
+from snake_glider_sim.ros.hot_loop import HotLoop
 from snake_glider_sim.ros.mcap_file import (RESERVE_MIN_BYTES, Channel, RecordError,
                                             bag_metadata, check_options, default_output,
                                             open_bag, prepare_output)
@@ -111,7 +113,7 @@ STATE_LATENCY_SLACK_S = 0.1
 
 
 class _Polled(CallbackGroup):
-    """Entities no executor waits on or runs: the recorder's poll timer takes their messages
+    """Entities no executor waits on or runs: the recorder's poll takes their messages
     (in batches, see the module docstring)."""
 
     def can_execute(self, entity):
@@ -205,11 +207,14 @@ class RecordNode(Node):
         # Every parameter is read once, here (like rosbag2's recorder): a change at run time
         # would silently do nothing, or (use_sim_time) take the clock from under the poll.
         self.add_on_set_parameters_callback(self._refuse_parameter_changes)
-        # (a wall-clock timer: with use_sim_time the node's clock is set by the poll itself)
-        from rclpy.clock import Clock, ClockType
-
-        self.create_timer(1.0 / POLL_HZ, runtime.guarded(self, self.poll),
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        # On the wall clock (with use_sim_time the node's clock is set by the poll itself),
+        # by the node's own loop rather than a timer of the executor: each visit of the
+        # executor rebuilds its wait set over all the node's entities, which was a third of
+        # this node's CPU at 50 Hz (py-spy, a lockstep glide); services and parameters are
+        # served every hot_loop.EXECUTOR_VISIT_S.
+        self.hot_loop = HotLoop(self, runtime.guarded(self, self.poll),
+                                housekeeping_s=1.0 / POLL_HZ)
+        self.hot_loop.active = True
         clock = "sim time (/clock)" if self.sim_time else "wall"
         self.get_logger().info(f"recording {len(topics)} topics to {folder} "
                                f"(log time: {clock} clock)")

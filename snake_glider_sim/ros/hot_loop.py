@@ -59,13 +59,19 @@ class HotLoop:
     ----------
     node : rclpy.node.Node
     housekeeping : callable, optional
-        Called every HOUSEKEEPING_S of wall time while active (the work of a fast timer).
+        Called every ``housekeeping_s`` of wall time while active (the work of a fast timer).
+    housekeeping_s : float, optional
+        Wall time between two calls of ``housekeeping``, s (default HOUSEKEEPING_S). A loop
+        with no subscriptions sleeps in between: a node that takes its messages in batches
+        (the recorder, the markers node) then costs one wake-up per batch, not the rebuild
+        of the executor's wait set that a timer of the executor costs.
     """
 
-    def __init__(self, node, housekeeping=None):
+    def __init__(self, node, housekeeping=None, housekeeping_s=HOUSEKEEPING_S):
         self.node = node
         self.group = HotGroup()
         self.housekeeping = housekeeping
+        self.housekeeping_s = float(housekeeping_s)
         self._subs = []   # (subscription, callback)
         self._wait_set = None
 
@@ -94,7 +100,7 @@ class HotLoop:
                 continue
             now = time.monotonic()
             if self.housekeeping is not None and now >= next_house:
-                next_house = now + HOUSEKEEPING_S
+                next_house = now + self.housekeeping_s
                 self.housekeeping()
                 continue
             if now >= next_visit:
@@ -102,7 +108,12 @@ class HotLoop:
                 executor.spin_once(timeout_sec=0)
                 continue
             until = min(next_house, next_visit) if self.housekeeping is not None else next_visit
-            self._serve(max(0, int((until - now) * 1e9)))
+            if self._subs:
+                self._serve(max(0, int((until - now) * 1e9)))
+            else:
+                # (nothing to wait on: a stop signal shuts the context down, seen within
+                # one housekeeping_s)
+                time.sleep(max(0.0, until - now))
         raise ExternalShutdownException()
 
     def _serve(self, timeout_ns):
