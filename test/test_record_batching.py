@@ -2,13 +2,14 @@
 
 A real ``record`` process; this test publishes /clock and /diagnostics from its own rclpy
 node, alternately, about 1 kHz, each diagnostics message stamped with the clock value sent
-just before it. The recorder polls its queues 50 times a second, so one batch holds ~20 pairs:
+just before it. The recorder polls its queues POLL_HZ (100) times a second, so one batch holds
+~10 pairs:
 
 * use_sim_time: every message's log time is the sim time at its reception (the clock sent
-  before it), exactly, not the clock value at the time of the poll (which would be up to ~20
+  before it), exactly, not the clock value at the time of the poll (which would be up to ~10
   messages later);
 * wall time: the log time is the reception time (a few ms after the source timestamp), not
-  the poll's (up to 20 ms later); in the file, log times never go back;
+  the poll's (up to 1 / POLL_HZ later); in the file, log times never go back;
 * nothing is lost (counts), and a parameter change at run time is refused with a reason (the
   parameters are read once), the recording going on.
 """
@@ -110,13 +111,16 @@ def test_batched_recorder_keeps_reception_time_and_order(tmp_path, sim_time):
         stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
                   for _, _, m in diags]
         assert stamps[:PAIRS] == sent
-        # exactly the clock sent before each message (a poll-time clock would be up to ~20
-        # pairs = 200 ms of sim time later for most messages)
+        # exactly the clock sent before each message (a poll-time clock would be up to ~10
+        # pairs = 100 ms of sim time later for most messages)
         assert logs == stamps
         assert [log for log, _, _ in clocks] == [c.clock.sec * 1_000_000_000 + c.clock.nanosec
                                                  for _, _, c in clocks]
     else:
         lags_ms = sorted((log - pub) / 1e6 for log, pub, _ in diags)
         assert lags_ms[0] >= 0.0, lags_ms[:5]
-        # reception, not the poll: half of them would lag >= 10 ms behind a 50 Hz poll
-        assert lags_ms[len(lags_ms) // 2] < 5.0, lags_ms[len(lags_ms) // 2]
+        # reception, not the poll: stamped at the poll, the lags would spread evenly over a
+        # poll interval, half of them more than half of it
+        from snake_glider_sim.nodes.record import POLL_HZ
+
+        assert lags_ms[len(lags_ms) // 2] < 0.35e3 / POLL_HZ, lags_ms[len(lags_ms) // 2]

@@ -5,7 +5,7 @@ subscribes to ``state`` (snake_glider_msgs/ChainState) and publishes ``markers``
 (visualization_msgs/MarkerArray, relative names: a namespace moves both) at a display rate of
 sim time, every state whose stamp enters a new 1/rate_hz interval. Every marker is in the
 state's frame (``world``, Z up) and carries the state's stamp. To cost the simulator's
-machine little, the queued states are taken in batches POLL_HZ (50) times a wall second and
+machine little, the queued states are taken in batches POLL_HZ (100) times a wall second and
 only the displayed ones are deserialised.
 
 Markers (namespace, id): ``links`` k (CUBE per link: the real chord and depth, ventral cream),
@@ -50,7 +50,7 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500,
 #: lockstep simulator on few cores) but in batches, POLL_HZ times per wall second: the node's
 #: own loop (ros/hot_loop.py) takes every queued state, looks at its stamp (raw bytes) and
 #: deserialises only those that are displayed. Latency of the live markers <= 1 / POLL_HZ.
-POLL_HZ = 50.0
+POLL_HZ = 100.0
 PARAMETERS = {  # name: (default, lo, hi, description)
     "rate_hz": (30.0, 0.1, 1000.0, "display rate in sim time, Hz"),
     "trail_length": (300, 0, 100000, "head positions in the trail (0: no trail)"),

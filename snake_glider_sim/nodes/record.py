@@ -95,8 +95,11 @@ QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=QOS.depth,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Batches of queued messages taken per wall second (see the module docstring).
-POLL_HZ = 50.0
+#: Batches of queued messages taken per wall second (see the module docstring). At 50 the
+#: batches of this node and the markers node held a core for a few ms each, and the lockstep
+#: hand-offs that fell in them waited (p99 period at n = 20: 4.5-5.9 ms; at 100, 3.6-4.5 ms,
+#: the CPU per period the same: benchmarks/bench_stack.py, docs/benchmarks.md).
+POLL_HZ = 100.0
 
 #: Set when writing failed; main() then exits non-zero (the bag is incomplete).
 _WRITE_FAILED = []
@@ -210,8 +213,8 @@ class RecordNode(Node):
         # On the wall clock (with use_sim_time the node's clock is set by the poll itself),
         # by the node's own loop rather than a timer of the executor: each visit of the
         # executor rebuilds its wait set over all the node's entities, which was a third of
-        # this node's CPU at 50 Hz (py-spy, a lockstep glide); services and parameters are
-        # served every hot_loop.EXECUTOR_VISIT_S.
+        # this node's Python samples at 50 Hz (py-spy, a lockstep glide); services and
+        # parameters are served every hot_loop.EXECUTOR_VISIT_S.
         self.hot_loop = HotLoop(self, runtime.guarded(self, self.poll),
                                 housekeeping_s=1.0 / POLL_HZ)
         self.hot_loop.active = True
