@@ -11,8 +11,9 @@ the command, the controller takes the state), so they set its pace.
 Semantics kept: the same guarded callbacks are called with the same raw messages in the
 order they are taken; services, parameters and timers still run in the executor, at most
 EXECUTOR_VISIT_S late (one callback per visit; a node whose hot loop is active does its
-periodic work in ``housekeeping``, every HOUSEKEEPING_S, instead of a fast timer). A stop
-signal (rclpy's handlers shut the context down) is noticed within EXECUTOR_VISIT_S.
+periodic work in ``housekeeping``, every ``housekeeping_s``, instead of a fast timer; a loop
+with no hot subscriptions, e.g. the recorder's, only sleeps between the two). A stop signal
+(rclpy's handlers shut the context down) is noticed within EXECUTOR_VISIT_S.
 """
 from __future__ import annotations
 
