@@ -275,9 +275,26 @@ def test_recorder_signals(tmp_path, sig):
         assert warning is None and n_file >= n_seen - 2
 
 
+def _domain_below_ephemeral_ports():
+    """A fresh domain whose RTPS ports (7400 + 250 d up to 250 more) lie below the kernel's
+    ephemeral ports: every participant also binds two UDP sockets on ephemeral ports (one on
+    the eth0 address: Fast DDS's own, docs/failure_behaviour.md), and in a higher domain one
+    of those can fall inside the RTPS range by chance (seen: domain 192, 192.0.2.2:55575)."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as fh:
+            low = int(fh.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        low = 32768  # (Linux's default)
+    for _ in range(232):
+        domain = new_domain()
+        if 7400 + 250 * (domain + 1) <= low:
+            return domain
+    pytest.skip(f"no ROS domain has its RTPS ports below the ephemeral ports ({low}..)")
+
+
 def test_network_exposure_localhost_only(tmp_path):
     """DDS discovery is limited to localhost and the Rerun server binds 127.0.0.1."""
-    domain = new_domain()
+    domain = _domain_below_ephemeral_ports()
     sim = start("snake_glider_sim", "sim", {}, domain, tmp_path / "sim.log")
     try:
         # The RTPS locators (ports 7400 + 250 * domain + ...) are bound to loopback only.
